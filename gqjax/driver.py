@@ -1,0 +1,101 @@
+"""Batch driver: split huge batches into device-sized chunks.
+
+Library entry points hand a jitted, vmapped per-grasp function to
+:func:`run_chunked`.  Under a trace (inside the user's ``jit``/``grad``/
+``vmap``) the function is applied directly; on concrete arrays the batch is
+cut into equal chunks (the last one padded with copies of a real row, so one
+compiled program serves every chunk), and a progress callback is told after
+each chunk.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Optional, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# Working-set budget per chunk when the device does not report its memory
+# (CPU): a few hundred MB keeps CI machines comfortable.
+CPU_BUDGET_BYTES = 512 * 2**20
+# Fraction of a GPU's memory limit one chunk may use: XLA keeps the while
+# loop's carry twice (old/new) plus temporaries of the body.
+DEVICE_FRACTION = 0.25
+MIN_CHUNK = 64
+MAX_CHUNK = 1 << 18
+
+
+def is_traced(*arrays) -> bool:
+    leaves = jax.tree_util.tree_leaves(arrays)
+    return any(isinstance(a, jax.core.Tracer) for a in leaves)
+
+
+def device_budget_bytes() -> int:
+    """Bytes one chunk may occupy on the default device."""
+    try:
+        stats = jax.devices()[0].memory_stats()
+    except Exception:  # backends without memory stats
+        stats = None
+    if stats and stats.get("bytes_limit"):
+        return int(stats["bytes_limit"] * DEVICE_FRACTION)
+    return CPU_BUDGET_BYTES
+
+
+def default_chunk(bytes_per_grasp: int) -> int:
+    """Largest power-of-two chunk whose working set fits the budget."""
+    n = max(1, device_budget_bytes() // max(int(bytes_per_grasp), 1))
+    n = 1 << int(math.floor(math.log2(n)))
+    return int(min(max(n, MIN_CHUNK), MAX_CHUNK))
+
+
+def run_chunked(fn: Callable, args: Sequence, batch: int, *, chunk_size: Optional[int],
+                bytes_per_grasp: int, progress: Optional[Callable[[int, int], None]] = None):
+    """Apply ``fn`` (vmapped over axis 0 of every arg) chunk by chunk.
+
+    Args:
+      fn: jitted function of ``args``, each with leading dimension ``batch``;
+        returns a pytree of arrays with that leading dimension.
+      args: the batched inputs.
+      batch: leading dimension.
+      chunk_size: grasps per chunk; None derives it from device memory.
+      bytes_per_grasp: working-set estimate used for the default.
+      progress: optional ``progress(done, total)`` called after every chunk.
+    Returns:
+      ``fn``'s output for the whole batch.
+    """
+    if is_traced(args) or batch == 0:
+        return fn(*args)
+    chunk = chunk_size or default_chunk(bytes_per_grasp)
+    if chunk < 1:
+        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
+    if batch <= chunk:
+        out = fn(*args)
+        if progress is not None:
+            progress(batch, batch)
+        return out
+    outs = []
+    for start in range(0, batch, chunk):
+        stop = min(start + chunk, batch)
+        part = [a[start:stop] for a in args]
+        if stop - start < chunk:
+            pad = chunk - (stop - start)
+            part = [jnp.concatenate([p, jnp.repeat(p[:1], pad, axis=0)], axis=0) for p in part]
+        out = fn(*part)
+        if stop - start < chunk:
+            out = jax.tree_util.tree_map(lambda x: x[: stop - start], out)
+        outs.append(out)
+        if progress is not None:
+            jax.block_until_ready(out)
+            progress(stop, batch)
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=0), *outs)
+
+
+def state_bytes(rc, label_bytes: int) -> int:
+    """Rough per-grasp working set of the solver for a resolved config."""
+    item = np.dtype(rc.dtype).itemsize
+    facet = rc.facets * (6 * 4 * 2 + 6 * item + 2 * item + 1)
+    verts = rc.vertices * (6 * item + label_bytes)
+    horizon = rc.horizon * (6 * 6 * item + 6 * 4 * 3 + 5 * 4 * 3)
+    return 4 * (facet + verts + horizon) + 4096

@@ -1,0 +1,244 @@
+"""The Quality result, its Status flags, the solver Config, and ``solve``.
+
+``solve`` runs the two phases on one grasp's support oracle:
+
+1. :func:`gqjax.distance.min_norm_point` (Wolfe): if the origin is outside W,
+   ``Q = -dist(0, W)`` with bounds from the duality gap;
+2. otherwise :func:`gqjax.hull_growth.hull_growth` grows an inner polytope
+   around the origin until ``upper - lower <= tol``.
+
+It returns the certified value (``value == lower``), both bounds, a
+:class:`Status`, the iteration count, the weakest wrench direction, and the
+support set (labels and weights) that gradients use.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from typing import Any, NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gqjax import defaults
+from gqjax.distance import min_norm_point
+from gqjax.hull_growth import HullConfig, gap_tol, hull_growth
+
+
+class Status(enum.IntFlag):
+    """Per-grasp outcome flags (combine with ``|``; test with ``&``).
+
+    CONVERGED: ``upper - lower <= tol`` (for polytopes: the exact value).
+    NOT_FORCE_CLOSURE: the value is <= 0 (origin outside W or on its boundary).
+    DEGENERATE: W is flat (lower-dimensional) or the hull became numerically
+      degenerate; the bounds returned are still valid.
+    MAX_ITERATIONS: the iteration limit stopped the solver before convergence.
+    CAPACITY: a facet/vertex/horizon buffer overflowed; bounds still valid.
+    INVALID_INPUT: NaN/inf, zero normal, non-positive friction or no contact;
+      ``value = lower = -inf``, ``upper = +inf``.
+    """
+
+    CONVERGED = 1
+    NOT_FORCE_CLOSURE = 2
+    DEGENERATE = 4
+    MAX_ITERATIONS = 8
+    CAPACITY = 16
+    INVALID_INPUT = 32
+
+
+class Quality(NamedTuple):
+    """Grasp quality of a batch (every field has the batch shape, ``direction``
+    adds a trailing 6).
+
+    Attributes:
+      value: the certified signed quality (equals ``lower``): ``Q > 0`` is the
+        radius of the largest origin-centred ball in W (force closure),
+        ``Q < 0`` is minus the distance from the origin to W.
+      lower, upper: bounds on the exact Q of the model (equal, to rounding,
+        for linearized cones and point sets).
+      force_closure: ``value > 0``, i.e. certified force closure.
+      iterations: distance-phase plus hull-growth iterations.
+      status: int32 :class:`Status` flags.
+      direction: (..., 6) unit weakest wrench direction: the normal of the
+        final nearest facet (force closure) or the direction W cannot reach
+        at all (not force closure).
+    """
+
+    value: jax.Array
+    lower: jax.Array
+    upper: jax.Array
+    force_closure: jax.Array
+    iterations: jax.Array
+    status: jax.Array
+    direction: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Solver settings; every unset field gets a dtype-aware default.
+
+    Attributes:
+      tol: relative stopping tolerance, ``upper - lower <= tol * max(|Q|,
+        1e-3 S)``.  Default: exact for polytopes (rounding level), and
+        :func:`gqjax.defaults.smooth_rtol` for exact cones.
+      max_iters: hull-growth insertion limit (default: the number of
+        generators for polytopes, capped at 240; 160 for exact cones).
+      distance_iters: distance-phase limit (default 64).
+      capacity: facet-buffer size (default derived from ``max_iters``).
+      horizon: most new facets per insertion (default 96).
+    """
+
+    tol: Optional[float] = None
+    max_iters: Optional[int] = None
+    distance_iters: Optional[int] = None
+    capacity: Optional[int] = None
+    horizon: Optional[int] = None
+
+    def __post_init__(self):
+        if self.tol is not None and not (np.isfinite(self.tol) and self.tol >= 0):
+            raise ValueError(f"tol must be a finite number >= 0, got {self.tol!r}")
+        for name in ("max_iters", "distance_iters", "capacity", "horizon"):
+            v = getattr(self, name)
+            if v is not None and (not isinstance(v, (int, np.integer)) or v < 1):
+                raise ValueError(f"{name} must be a positive int, got {v!r}")
+        if self.max_iters is not None and self.max_iters > defaults.VERTEX_MAX - 8:
+            raise ValueError(f"max_iters must be <= {defaults.VERTEX_MAX - 8} "
+                             "(vertex indices are packed into 8 bits)")
+
+    def resolve(self, dtype, *, exact: bool, generators: int) -> "ResolvedConfig":
+        """Fill defaults for a dtype and a wrench-set kind (static numbers)."""
+        tol = self.tol
+        if tol is None:
+            tol = defaults.smooth_rtol(dtype) if exact else 0.0
+        max_iters = self.max_iters
+        if max_iters is None:
+            max_iters = defaults.MAX_ITERS_SMOOTH if exact else min(
+                max(int(generators), 8), defaults.VERTEX_MAX - 16)
+        dist_iters = self.distance_iters or defaults.MAX_DISTANCE_ITERS
+        facets = self.capacity or defaults.facet_capacity(max_iters)
+        horizon = min(self.horizon or defaults.HORIZON_MAX, facets)
+        return ResolvedConfig(float(tol), int(max_iters), int(dist_iters), int(facets),
+                              int(defaults.vertex_capacity(max_iters)), int(horizon),
+                              np.dtype(dtype).name)
+
+
+class ResolvedConfig(NamedTuple):
+    tol: float
+    max_iters: int
+    distance_iters: int
+    facets: int
+    vertices: int
+    horizon: int
+    dtype: str
+
+
+class Solution(NamedTuple):
+    """Per-grasp solver output: the Quality fields plus the support set."""
+
+    quality: Quality
+    labels: Any
+    weights: jax.Array
+    task_scale: jax.Array
+
+
+def hull_config(rc: ResolvedConfig, scale) -> HullConfig:
+    """Absolute tolerances for a grasp of wrench scale ``scale``."""
+    dt = np.dtype(rc.dtype)
+    return HullConfig(
+        tol_rel=rc.tol,
+        tol_floor=defaults.Q_FLOOR * scale,
+        round_tol=defaults.poly_rtol(dt) * scale,
+        vis_tol=defaults.visible_rtol(dt) * scale,
+        dup_tol=defaults.duplicate_rtol(dt) * scale,
+        flat_tol=defaults.flat_rtol(dt) * scale,
+        max_iters=rc.max_iters,
+        facets=rc.facets,
+        vertices=rc.vertices,
+        horizon=rc.horizon,
+    )
+
+
+def solve(oracle, rc: ResolvedConfig, task=None, require_inside: bool = False) -> Solution:
+    """Signed quality of one grasp's wrench space.
+
+    Args:
+      oracle: support oracle of W (:mod:`gqjax.support`), inputs already
+        stop-gradiented by the caller.
+      rc: resolved configuration.
+      task: optional ``u -> (h_K(u), y_K(u))`` of a task set K; the quality is
+        then ``max{r : r K in W}`` (undefined, and flagged not force closure,
+        when the origin is outside W).
+      require_inside: unused hook for callers that skip the distance phase.
+    Returns:
+      A :class:`Solution`.
+    """
+    del require_inside
+    dtype = oracle.dtype
+    scale = oracle.scale()
+    cfg = hull_config(rc, scale)
+
+    def gap(q):
+        return gap_tol(cfg, q)
+
+    dist = min_norm_point(oracle, gap_tol=gap, zero_tol=cfg.round_tol, dup_tol=cfg.dup_tol,
+                          max_iters=rc.distance_iters)
+    nx = jnp.sqrt(jnp.sum(dist.x ** 2))
+    d_lower = -nx
+    d_dir = jnp.where(nx > 0, -dist.x / jnp.where(nx > 0, nx, 1.0), dist.upper_dir)
+
+    # Rows settled by the distance phase start their hull loop done.
+    hull = hull_growth(oracle, dist, cfg, task=task, skip=~dist.inside)
+
+    inside = dist.inside
+    fc_path = inside & hull.origin_inside
+    if task is None:
+        lower = jnp.where(fc_path, hull.lower, d_lower)
+        upper = jnp.where(inside, hull.upper, dist.upper)
+    else:
+        # max{r : r K in W} is undefined without force closure: report the
+        # (negative) Ferrari-Canny distance bound instead, flagged.
+        lower = jnp.where(fc_path, hull.lower, d_lower)
+        upper = jnp.where(fc_path, hull.upper, jnp.minimum(dist.upper, 0.0))
+    upper = jnp.maximum(upper, lower)
+    direction = jnp.where(fc_path, hull.direction, d_dir)
+    labels = jax.tree_util.tree_map(lambda a, b: jnp.where(fc_path, a, b),
+                                    hull.labels, dist.labels)
+    weights = jnp.where(fc_path, hull.weights, dist.weights)
+
+    tol_abs = gap(lower)
+    converged = jnp.where(inside, hull.converged | (upper - lower <= tol_abs),
+                          dist.converged | dist.stalled)
+    nfc = lower <= 0
+    degenerate = inside & (hull.degenerate | hull.flat)
+    max_it = ~converged & ~hull.capacity & ~degenerate
+    status = (jnp.where(converged, int(Status.CONVERGED), 0)
+              | jnp.where(nfc, int(Status.NOT_FORCE_CLOSURE), 0)
+              | jnp.where(degenerate, int(Status.DEGENERATE), 0)
+              | jnp.where(max_it, int(Status.MAX_ITERATIONS), 0)
+              | jnp.where(inside & hull.capacity, int(Status.CAPACITY), 0)).astype(jnp.int32)
+    iterations = dist.iterations + jnp.where(inside, hull.iterations, 0)
+    if task is None:
+        task_scale = jnp.ones((), dtype)
+    else:
+        hk, _ = task(direction)
+        task_scale = jnp.where(fc_path & (hk > 0), hk, 1.0)
+    q = Quality(value=lower, lower=lower, upper=upper, force_closure=lower > 0,
+                iterations=iterations.astype(jnp.int32), status=status, direction=direction)
+    return Solution(q, labels, weights, task_scale)
+
+
+def invalid_quality(q: Quality, invalid) -> Quality:
+    """Overwrite a row's outputs with the INVALID_INPUT sentinel."""
+    ninf = jnp.asarray(-jnp.inf, q.value.dtype)
+    return Quality(
+        value=jnp.where(invalid, ninf, q.value),
+        lower=jnp.where(invalid, ninf, q.lower),
+        upper=jnp.where(invalid, -ninf, q.upper),
+        force_closure=jnp.where(invalid, False, q.force_closure),
+        iterations=jnp.where(invalid, 0, q.iterations),
+        status=jnp.where(invalid, int(Status.INVALID_INPUT) | int(Status.NOT_FORCE_CLOSURE),
+                         q.status).astype(jnp.int32),
+        direction=jnp.where(invalid, 0.0, q.direction),
+    )

@@ -1,0 +1,269 @@
+"""Support functions of grasp wrench spaces, in closed form, for one grasp.
+
+The support function of a convex set W is ``h_W(u) = max_{w in W} u.w``.  The
+engine needs nothing else from W: the signed Ferrari-Canny quality is
+
+    Q = min_{|u| = 1} h_W(u)
+
+(the inradius about the origin when the origin is interior, minus the distance
+from the origin to W otherwise), and both the distance phase and the hull
+growth only ever ask for ``argmax_{w in W} u.w``.
+
+Per contact, with the normalised force coordinates of :mod:`gqjax.wrench` and
+``beta = E[i] @ u = (alpha, b1, b2, b3)``:
+
+* exact cone:       ``h_i(u) = alpha + |(b1, b2, b3)|``   (= g.n + mu |g_t|)
+* k-edge pyramid:   ``h_i(u) = max_j rim_j . beta``
+
+and over contacts:
+
+* ``"l1"``:    ``h_W = max_i h_i``        (convex hull of the union)
+* ``"linf"``:  ``h_W = sum_i h_i``        (Minkowski sum)
+* ``"linf0"``: ``h_W = sum_i max(0, h_i)`` (Minkowski sum of conv({0} U G_i D_i))
+
+Each oracle returns the support point together with a *label* saying which
+generator produced it (per-contact force coefficients, or point indices).  The
+label lets gradients re-evaluate the optimal wrench as a differentiable
+function of the inputs (envelope theorem), and lets the hull growth recognise
+a support point it already has.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+
+from gqjax import wrench as wrench_lib
+from gqjax.linalg_small import dot, matvec, sum_last, vecmat
+
+
+def safe_norm(x: jax.Array, axis=-1) -> jax.Array:
+    """Euclidean norm with a zero (not NaN) gradient at the origin."""
+    del axis  # last axis only
+    sq = dot(x, x)
+    pos = sq > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+
+
+# ---------------------------------------------------------------------------
+# Per-contact support functions (closed form)
+# ---------------------------------------------------------------------------
+
+def support_exact_cone(beta: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Support value and maximiser of one contact's exact cone.
+
+    Args:
+      beta: (4,) projections ``E[i] @ u`` of the contact basis on u.
+    Returns:
+      ``(h, c)``: the support value ``alpha + |(b1, b2, b3)|`` and the (4,)
+      normalised force coefficients ``(1, b/|b|)`` attaining it (``(1,0,0,0)``
+      when ``b = 0``).
+    """
+    b = beta[1:]
+    nb = safe_norm(b)
+    c = jnp.where(nb > 0, b / jnp.where(nb > 0, nb, 1.0), 0.0)
+    return beta[0] + nb, jnp.concatenate([jnp.ones((1,), beta.dtype), c])
+
+
+def support_pyramid(beta: jax.Array, rim: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Support value and maximiser of one contact's linearized cone.
+
+    Args:
+      beta: (4,) projections of the contact basis on u.
+      rim: (k', 4) normalised coefficients of the primitive forces.
+    Returns:
+      ``(h, c)`` with ``h = max_j rim_j . beta`` and ``c`` the maximising row.
+    """
+    scores = matvec(rim, beta)
+    j = jnp.argmax(scores)
+    return scores[j], rim[j]
+
+
+def combine_contacts(h: jax.Array, coeffs: jax.Array, norm: str,
+                     mask: Optional[jax.Array]) -> tuple[jax.Array, jax.Array]:
+    """Combine per-contact support values into the grasp's support.
+
+    Args:
+      h: (m,) per-contact support values.
+      coeffs: (m, 4) per-contact maximising coefficients.
+      norm: "l1", "linf" or "linf0".
+      mask: optional (m,) bool; unused contacts contribute nothing.
+    Returns:
+      ``(h_W, label)``: scalar support value and the (m, 4) coefficient label
+      of the support point (rows of unused or inactive contacts are zero).
+    """
+    m = h.shape[0]
+    use = jnp.ones((m,), bool) if mask is None else mask
+    if norm == "l1":
+        hm = jnp.where(use, h, -jnp.inf)
+        i = jnp.argmax(hm)
+        weight = jax.nn.one_hot(i, m, dtype=coeffs.dtype)
+        return hm[i], coeffs * weight[:, None]
+    if norm == "linf":
+        weight = use.astype(coeffs.dtype)
+        return sum_last(jnp.where(use, h, 0.0)), coeffs * weight[:, None]
+    if norm == "linf0":
+        active = use & (h > 0)
+        weight = active.astype(coeffs.dtype)
+        return sum_last(jnp.where(active, h, 0.0)), coeffs * weight[:, None]
+    raise ValueError(f"unknown norm {norm!r}")
+
+
+# ---------------------------------------------------------------------------
+# Oracles: what the engine calls
+# ---------------------------------------------------------------------------
+
+class ContactOracle(NamedTuple):
+    """Support oracle of a contact-based wrench space (one grasp).
+
+    Attributes:
+      basis: (m, 4, 6) contact basis (:func:`gqjax.wrench.contact_basis`).
+      rim: (k', 4) pyramid coefficients, or None for exact cones.
+      mask: (m,) bool contacts in use.
+      norm: static norm name.
+    """
+
+    basis: jax.Array
+    rim: Optional[jax.Array]
+    mask: jax.Array
+    norm: str
+
+    @property
+    def dtype(self):
+        return self.basis.dtype
+
+    @property
+    def exact(self) -> bool:
+        return self.rim is None
+
+    def empty_label(self):
+        return jnp.zeros(self.basis.shape[:2], self.basis.dtype)
+
+    def scale(self):
+        return wrench_lib.wrench_scale(self.basis, self.mask)
+
+    def support(self, u: jax.Array):
+        """``(h_W(u), point (6,), label (m, 4))``."""
+        beta = matvec(self.basis, u)  # (m, 4)
+        if self.rim is None:
+            h, c = jax.vmap(support_exact_cone)(beta)
+        else:
+            h, c = jax.vmap(support_pyramid, in_axes=(0, None))(beta, self.rim)
+        hw, label = combine_contacts(h, c, self.norm, self.mask)
+        return hw, self.point(label), label
+
+    def point(self, label):
+        """Wrench of a label, differentiable in the basis."""
+        return wrench_lib.wrench_from_coefficients(label, self.basis)
+
+    def optimal_point(self, labels, weights, u):
+        """Differentiable optimal wrench ``x*`` from the final vertices.
+
+        Args:
+          labels: (K, m, 4) labels of the vertices spanning the optimum.
+          weights: (K,) their convex weights.
+          u: (6,) optimal direction (treated as constant).
+        Returns:
+          (6,) ``x*`` such that ``u . x*`` has the envelope-theorem gradient.
+        """
+        k = labels.shape[0]
+        agg = vecmat(weights, labels.reshape(k, -1)).reshape(labels.shape[1:])
+        if self.rim is None:
+            # Exact cones: replace each contact's averaged coefficients by its
+            # exact maximiser at u*, weighted by the contact's share of the
+            # normal force.  The averaged rim points of nearby directions lie
+            # slightly inside the cone; the exact maximiser gives the exact
+            # Danskin gradient sum_i kappa_i dh_i(u*).
+            beta = matvec(self.basis, u)
+            _, c = jax.vmap(support_exact_cone)(beta)
+            agg = agg[:, :1] * c
+        return self.point(agg)
+
+
+class PointSetOracle(NamedTuple):
+    """Support oracle of ``conv(points)`` (one grasp).
+
+    Attributes:
+      points: (n, 6) wrenches.
+      mask: (n,) bool points in use.
+    """
+
+    points: jax.Array
+    mask: jax.Array
+
+    @property
+    def dtype(self):
+        return self.points.dtype
+
+    exact = False
+
+    def empty_label(self):
+        return jnp.zeros((), jnp.int32)
+
+    def scale(self):
+        norms = jnp.sqrt(dot(self.points, self.points))
+        return jnp.maximum(jnp.max(jnp.where(self.mask, norms, 0.0)), jnp.finfo(self.dtype).tiny)
+
+    def support(self, u):
+        scores = jnp.where(self.mask, matvec(self.points, u), -jnp.inf)
+        j = jnp.argmax(scores).astype(jnp.int32)
+        return scores[j], self.points[j], j
+
+    def point(self, label):
+        return self.points[label]
+
+    def optimal_point(self, labels, weights, u):
+        del u
+        return vecmat(weights, self.points[labels])
+
+
+class MinkowskiOracle(NamedTuple):
+    """Support oracle of ``sum_i conv(sets[i])`` (one grasp).
+
+    Attributes:
+      sets: (m, k, 6) generators of each summand.
+      mask: (m, k) bool generators in use; a set with none in use is {0}.
+    """
+
+    sets: jax.Array
+    mask: jax.Array
+
+    @property
+    def dtype(self):
+        return self.sets.dtype
+
+    exact = False
+
+    def empty_label(self):
+        return jnp.zeros(self.sets.shape[:1], jnp.int32)
+
+    def scale(self):
+        norms = jnp.sqrt(dot(self.sets, self.sets))
+        per_set = jnp.max(jnp.where(self.mask, norms, 0.0), axis=-1)
+        return jnp.maximum(sum_last(per_set), jnp.finfo(self.dtype).tiny)
+
+    def _set_used(self):
+        return jnp.any(self.mask, axis=-1)
+
+    def support(self, u):
+        scores = jnp.where(self.mask, matvec(self.sets, u), -jnp.inf)  # (m, k)
+        j = jnp.argmax(scores, axis=-1).astype(jnp.int32)
+        used = self._set_used()
+        best = jnp.take_along_axis(scores, j[:, None], axis=-1)[:, 0]
+        h = sum_last(jnp.where(used, best, 0.0))
+        return h, self.point(j), j
+
+    def point(self, label):
+        pts = jnp.take_along_axis(self.sets, label[:, None, None], axis=1)[:, 0]
+        return vecmat(self._set_used().astype(pts.dtype), pts)
+
+    def optimal_point(self, labels, weights, u):
+        del u
+        return vecmat(weights, jax.vmap(self.point)(labels))
+
+
+def support_value(oracle: Any, u: jax.Array) -> jax.Array:
+    """``h_W(u)`` for any oracle."""
+    return oracle.support(u)[0]
