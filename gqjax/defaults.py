@@ -50,13 +50,22 @@ _DUPLICATE_ULPS = 16.0
 MAX_ITERS_SMOOTH = 160
 MAX_DISTANCE_ITERS = 64
 
-# Hull-growth capacity is derived from max_iters: each insertion adds about
-# FACETS_PER_ITER live facets in 6-D on the grasps we measured (see
-# benchmarks/README.md), plus the initial simplex's 7.
-FACETS_PER_ITER = 12
+# Hull-growth capacity is derived from max_iters.  Measured on random sphere
+# grasps (float64, m=4, mu=0.5): L1 k=8 peaks at 143 live facets (median),
+# 422 (p99) within 16 insertions; exact L1 at tol 1e-4 at 377 / 2596 within
+# 40.  16 facets per allowed insertion covers >= 99% of linearized grasps;
+# the rest overflow, flag CAPACITY, and the driver re-solves just those rows
+# with CAPACITY_GROWTH times larger buffers.
+FACETS_PER_ITER = 16
 FACETS_MIN = 64
-# Largest horizon (new facets per insertion) the buffers accept.
-HORIZON_MAX = 96
+# Largest horizon (new facets per insertion): a quarter of the facet buffer,
+# capped.  Measured maxima: 120 (L1 k=8), 172 (L1 k=32), 334 (exact L1).
+HORIZON_FRACTION = 4
+HORIZON_MAX = 512
+HORIZON_MIN = 32
+# Retries of CAPACITY rows with larger buffers (concrete inputs only).
+CAPACITY_GROWTH = 4
+CAPACITY_RETRIES = 2
 # Vertex indices are packed 4 to a uint32 key when matching ridges, so the
 # vertex buffer holds at most 256 points.
 VERTEX_MAX = 256
@@ -98,6 +107,11 @@ def duplicate_rtol(dtype) -> float:
 def facet_capacity(max_iters: int) -> int:
     """Facet-buffer size derived from the iteration limit."""
     return max(FACETS_MIN, 7 + FACETS_PER_ITER * int(max_iters))
+
+
+def horizon_capacity(facets: int) -> int:
+    """New-facet buffer size derived from the facet buffer."""
+    return int(min(max(facets // HORIZON_FRACTION, HORIZON_MIN), HORIZON_MAX, facets))
 
 
 def vertex_capacity(max_iters: int) -> int:

@@ -172,3 +172,4 @@ def min_norm_point(oracle, *, gap_tol, zero_tol, dup_tol, max_iters: int) -> Dis
         )
 
     return jax.lax.while_loop(cond, body, state)
+

@@ -25,6 +25,10 @@ CPU_BUDGET_BYTES = 512 * 2**20
 DEVICE_FRACTION = 0.25
 MIN_CHUNK = 64
 MAX_CHUNK = 1 << 18
+# Small batches are padded up to a power of two (at least MIN_BUCKET) so that
+# nearby batch sizes share one compiled program: compiling the solver costs
+# seconds, padding at most doubles the work of a small batch.
+MIN_BUCKET = 8
 
 
 def is_traced(*arrays) -> bool:
@@ -50,6 +54,20 @@ def default_chunk(bytes_per_grasp: int) -> int:
     return int(min(max(n, MIN_CHUNK), MAX_CHUNK))
 
 
+def bucket(n: int) -> int:
+    """Padded batch size for ``n`` rows."""
+    if n <= 1:
+        return 1
+    return max(MIN_BUCKET, 1 << int(math.ceil(math.log2(n))))
+
+
+def _pad_rows(part, size):
+    n = part[0].shape[0]
+    if n == size:
+        return part
+    return [jnp.concatenate([p, jnp.repeat(p[:1], size - n, axis=0)], axis=0) for p in part]
+
+
 def run_chunked(fn: Callable, args: Sequence, batch: int, *, chunk_size: Optional[int],
                 bytes_per_grasp: int, progress: Optional[Callable[[int, int], None]] = None):
     """Apply ``fn`` (vmapped over axis 0 of every arg) chunk by chunk.
@@ -71,20 +89,18 @@ def run_chunked(fn: Callable, args: Sequence, batch: int, *, chunk_size: Optiona
     if chunk < 1:
         raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
     if batch <= chunk:
-        out = fn(*args)
+        size = min(bucket(batch), chunk)
+        out = fn(*_pad_rows(list(args), size))
+        out = jax.tree_util.tree_map(lambda x: x[:batch], out)
         if progress is not None:
             progress(batch, batch)
         return out
     outs = []
     for start in range(0, batch, chunk):
         stop = min(start + chunk, batch)
-        part = [a[start:stop] for a in args]
-        if stop - start < chunk:
-            pad = chunk - (stop - start)
-            part = [jnp.concatenate([p, jnp.repeat(p[:1], pad, axis=0)], axis=0) for p in part]
+        part = _pad_rows([a[start:stop] for a in args], chunk)
         out = fn(*part)
-        if stop - start < chunk:
-            out = jax.tree_util.tree_map(lambda x: x[: stop - start], out)
+        out = jax.tree_util.tree_map(lambda x: x[: stop - start], out)
         outs.append(out)
         if progress is not None:
             jax.block_until_ready(out)
@@ -92,10 +108,44 @@ def run_chunked(fn: Callable, args: Sequence, batch: int, *, chunk_size: Optiona
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=0), *outs)
 
 
+def solve_with_retry(make_fn: Callable, cfg, resolve: Callable, args: Sequence, batch: int, *,
+                     chunk_size, bytes_per_grasp: Callable, progress=None, retries: int,
+                     growth: int, capacity_flag: int):
+    """Run a solver, then re-run rows that overflowed their buffers.
+
+    Args:
+      make_fn: ``rc -> fn(*args)`` batched solver for a resolved config.
+      cfg: the user's :class:`gqjax.Config`.
+      resolve: ``cfg -> rc``.
+      args, batch, chunk_size, progress: as :func:`run_chunked`.
+      bytes_per_grasp: ``rc -> bytes`` working-set estimate.
+      retries, growth: how often, and by what factor, to grow the buffers.
+      capacity_flag: the Status bit that marks an overflow.
+    Returns:
+      The solver output (a Quality) with retried rows replaced.
+    """
+    rc = resolve(cfg)
+    out = run_chunked(make_fn(rc), args, batch, chunk_size=chunk_size,
+                      bytes_per_grasp=bytes_per_grasp(rc), progress=progress)
+    if is_traced(args) or batch == 0:
+        return out
+    for _ in range(retries):
+        rows = np.flatnonzero(np.asarray(out.status) & capacity_flag)
+        if rows.size == 0:
+            break
+        cfg = cfg.grown(rc, growth)
+        rc = resolve(cfg)
+        idx = jnp.asarray(rows)
+        sub = run_chunked(make_fn(rc), [a[idx] for a in args], int(rows.size),
+                          chunk_size=None, bytes_per_grasp=bytes_per_grasp(rc))
+        out = jax.tree_util.tree_map(lambda o, r: o.at[idx].set(r), out, sub)
+    return out
+
+
 def state_bytes(rc, label_bytes: int) -> int:
     """Rough per-grasp working set of the solver for a resolved config."""
     item = np.dtype(rc.dtype).itemsize
-    facet = rc.facets * (6 * 4 * 2 + 6 * item + 2 * item + 1)
+    facet = rc.facets * (6 * 4 * 3 + 6 * item + 2 * item + 4 + 1)
     verts = rc.vertices * (6 * item + label_bytes)
     horizon = rc.horizon * (6 * 6 * item + 6 * 4 * 3 + 5 * 4 * 3)
     return 4 * (facet + verts + horizon) + 4096

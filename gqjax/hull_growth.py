@@ -9,24 +9,34 @@ Algorithm of GJK/EPA libraries (libccd, coal) in 6-D:
    lacks).
 2. Each step takes the facet ``F`` with the smallest score (its offset from
    the origin for Ferrari-Canny; ``offset / h_K(normal)`` for a task set K,
-   seed 000 Eq. 8), queries the support point ``s`` in its normal ``n``:
+   seed 000 Eq. 8) and queries the support point ``s`` in its normal ``n``:
 
-   * ``lower = score(F)``: the inner polytope P is inside W, so no facet of W
-     is nearer than P's nearest facet (seed 000 Lemma 2);
+   * ``lower = score(F)``: the inner polytope P lies inside W, so no facet of
+     W is nearer than P's nearest facet (seed 000 Lemma 2);
    * ``upper = min h_W(n) / h_K(n)`` over every normal queried so far;
    * stop when ``upper - lower <= tol`` or ``s`` adds nothing (for a finite
      point set: F's outside set is empty, and the value is exact);
-   * else insert ``s`` beneath-beyond: the facets visible from ``s`` (found by
-     flooding from F through ridge adjacency, so rounding cannot make
-     disconnected islands) are dropped and each horizon ridge is coned to
-     ``s``.
+   * else insert ``s`` beneath-beyond: drop the facets visible from ``s`` and
+     cone each horizon ridge to ``s``.
 
-Facets live in fixed-capacity buffers: each stores its 6 vertex indices (kept
-sorted), unit outward normal, offset, score and the neighbour across each of
-its 6 ridges (the ridge opposite vertex j is shared with ``nb[f, j]``).  New
-facets find each other by sorting packed 4-vertex keys of their new ridges.
-Buffers that overflow stop the loop with ``CAPACITY`` and the bounds found so
-far, which stay valid.
+Data layout.  Facets live in fixed-capacity buffers: 6 sorted vertex indices,
+unit outward normal, offset, score, and the neighbour across each ridge (the
+ridge opposite vertex j is shared with ``nb[f, j]``).  Slots of dropped
+facets go on a free list and are reused.  New facets find their neighbours by
+walking around each 4-vertex face of the horizon through the visible facets
+(the link of a codimension-3 face of a 6-polytope is a cycle), which needs no
+sorting or hashing.
+
+Batching.  The loop runs over a whole chunk of grasps with an *unbatched*
+predicate (``any(~done)``) and a vmapped step.  A vmapped ``while_loop``
+would instead ``select`` every carried buffer between old and new state on
+every iteration, so each step would cost the full facet buffer.  Here a
+finished grasp's step writes nothing (its scatter indices point past the
+buffers and are dropped), so a step costs the facet scan plus work
+proportional to the horizon.
+
+Buffers that overflow stop the grasp with ``CAPACITY`` and the bounds found
+so far, which stay valid.
 """
 
 from __future__ import annotations
@@ -38,13 +48,25 @@ import jax.numpy as jnp
 
 from gqjax import linalg_small
 from gqjax.linalg_small import dot, matvec, vecmat
-from gqjax.distance import DistanceState
 
 DIM = 6
+# Walks around a horizon face cross at most this many visible facets; longer
+# walks mean the facet graph is corrupted (flagged DEGENERATE).
+MAX_WALK = 64
 
 
-class HullConfig(NamedTuple):
-    """Static sizes and absolute tolerances of one hull-growth run.
+class HullSizes(NamedTuple):
+    """Static buffer sizes of a hull-growth run."""
+
+    max_iters: int
+    facets: int
+    vertices: int
+    horizon: int
+    visible: int
+
+
+class HullTolerances(NamedTuple):
+    """Absolute tolerances of one grasp (scalars, scaled by its wrench scale).
 
     ``tol_rel``, ``tol_floor`` and ``round_tol`` combine into the stopping
     gap ``max(tol_rel * max(|q|, tol_floor), round_tol)`` at estimate ``q``.
@@ -56,22 +78,21 @@ class HullConfig(NamedTuple):
     vis_tol: Any
     dup_tol: Any
     flat_tol: Any
-    max_iters: int
-    facets: int
-    vertices: int
-    horizon: int
 
 
 class HullState(NamedTuple):
     verts: jax.Array          # (V, 6)
     labels: Any               # pytree, leading axis V
-    nv: jax.Array             # int32 vertices in use
+    nv: jax.Array             # vertices in use
     fv: jax.Array             # (F, 6) int32 sorted vertex indices
     fn: jax.Array             # (F, 6) unit outward normals
     fo: jax.Array             # (F,) offsets n . v
     fs: jax.Array             # (F,) scores (offset / h_K(n))
     alive: jax.Array          # (F,) bool
     nb: jax.Array             # (F, 6) int32 neighbour across ridge opposite vertex j
+    ridge_new: jax.Array      # (F, 6) int32 scratch: new facet coned on ridge (f, j)
+    freelist: jax.Array       # (F,) int32 free slots in [0, nfree)
+    nfree: jax.Array
     interior: jax.Array       # (6,) reference point strictly inside P
     upper: jax.Array
     upper_dir: jax.Array
@@ -80,9 +101,10 @@ class HullState(NamedTuple):
     converged: jax.Array
     capacity: jax.Array
     degenerate: jax.Array
-    best: jax.Array           # int32 facet with the smallest score at the end
-    peak_facets: jax.Array    # int32 most live facets seen (capacity sizing)
-    peak_horizon: jax.Array   # int32 largest horizon seen
+    live: jax.Array           # live facets
+    peak_facets: jax.Array
+    peak_horizon: jax.Array
+    peak_visible: jax.Array
 
 
 class HullResult(NamedTuple):
@@ -91,12 +113,13 @@ class HullResult(NamedTuple):
     Attributes:
       lower: certified lower bound (valid when ``origin_inside``).
       upper: upper bound ``min h_W(u)/h_K(u)`` over queried u.
+      upper_dir: the direction that gave ``upper``.
       direction: (6,) normal of the final best facet.
       labels: pytree (7, ...) labels of the best facet's vertices (7th unused).
-      weights: (7,) barycentric weights of the foot point on the facet.
+      weights: (7,) barycentric weights of the foot point on that facet.
       iterations, converged, capacity, degenerate, flat: diagnostics.
-      origin_inside: every facet offset was >= 0 at the end.
-      peak_facets, peak_horizon: buffer high-water marks.
+      origin_inside: every live facet offset was >= 0 at the end.
+      peak_facets, peak_horizon, peak_visible: buffer high-water marks.
     """
 
     lower: jax.Array
@@ -113,31 +136,32 @@ class HullResult(NamedTuple):
     origin_inside: jax.Array
     peak_facets: jax.Array
     peak_horizon: jax.Array
+    peak_visible: jax.Array
 
 
-def gap_tol(cfg, q):
+def gap_tol(tols: HullTolerances, q):
     """Absolute stopping gap at quality estimate ``q``."""
-    return jnp.maximum(cfg.tol_rel * jnp.maximum(jnp.abs(q), cfg.tol_floor), cfg.round_tol)
+    return jnp.maximum(tols.tol_rel * jnp.maximum(jnp.abs(q), tols.tol_floor), tols.round_tol)
 
 
-def _ball_task(u):
+def ball_task(u):
+    """Support of the unit ball: the Ferrari-Canny task set."""
     return jnp.ones((), u.dtype), u
-
-
-def _pack4(a, b, c, d):
-    a, b, c, d = (x.astype(jnp.uint32) for x in (a, b, c, d))
-    return (a << 24) | (b << 16) | (c << 8) | d
 
 
 def _first_true(mask: jax.Array, size: int, fill: int) -> jax.Array:
     """Indices of the first ``size`` True entries of a 1-D mask (pad ``fill``)."""
-    pos = jnp.cumsum(mask) - 1
+    pos = jnp.cumsum(mask.astype(jnp.int32)) - 1
     tgt = jnp.where(mask & (pos < size), pos, size)
     return jnp.full((size,), fill, jnp.int32).at[tgt].set(
         jnp.arange(mask.shape[0], dtype=jnp.int32), mode="drop")
 
 
-def complete_simplex(oracle, dist: DistanceState, cfg: HullConfig, task: Callable):
+def _ratio(h, hk):
+    return jnp.where(hk > 0, h / jnp.where(hk > 0, hk, 1.0), jnp.inf)
+
+
+def complete_simplex(oracle, dist, tols: HullTolerances, sizes: HullSizes, task: Callable):
     """Turn the distance phase's corral into a full 6-simplex of support points.
 
     Directions the corral does not span are filled by querying the support
@@ -148,21 +172,21 @@ def complete_simplex(oracle, dist: DistanceState, cfg: HullConfig, task: Callabl
       ``(verts (V,6), labels, count, upper, upper_dir, flat)``.
     """
     dtype = oracle.dtype
-    V = cfg.vertices
+    V = sizes.vertices
     order = jnp.argsort(~dist.active, stable=True)
-    count = jnp.sum(dist.active).astype(jnp.int32)
+    count = jnp.sum(dist.active, dtype=jnp.int32)
     verts = jnp.zeros((V, DIM), dtype).at[:7].set(dist.points[order])
     verts = jnp.where((jnp.arange(V) < count)[:, None], verts, 0.0)
     labels = jax.tree_util.tree_map(
         lambda a: jnp.zeros((V,) + a.shape[1:], a.dtype).at[:7].set(a[order]), dist.labels)
-    upper, upper_dir = dist.upper, dist.upper_dir
-    flat = jnp.bool_(False)
     eye = jnp.eye(DIM, dtype=dtype)
-    for _ in range(DIM):
+
+    def add_direction(_, carry):
+        verts, labels, count, upper, upper_dir, flat = carry
         need = (count < DIM + 1) & ~flat
         base = verts[0]
         emask = (jnp.arange(DIM + 1) > 0) & (jnp.arange(DIM + 1) < count)
-        q, _, _ = linalg_small.masked_gram_schmidt(verts[:DIM + 1] - base, emask, cfg.dup_tol)
+        q, _, _ = linalg_small.masked_gram_schmidt(verts[:DIM + 1] - base, emask, tols.dup_tol)
         resid = eye - vecmat(matvec(q, eye), q)
         rn = jnp.sqrt(dot(resid, resid))
         k = jnp.argmax(rn)
@@ -171,15 +195,12 @@ def complete_simplex(oracle, dist: DistanceState, cfg: HullConfig, task: Callabl
         hm, sm, lm = oracle.support(-d)
         ext_p = dot(d, sp - base)
         ext_m = -dot(d, sm - base)
-        hkp, _ = task(d)
-        hkm, _ = task(-d)
-        rp = jnp.where(hkp > 0, hp / jnp.where(hkp > 0, hkp, 1.0), jnp.inf)
-        rm = jnp.where(hkm > 0, hm / jnp.where(hkm > 0, hkm, 1.0), jnp.inf)
-        for r_, d_ in ((rp, d), (rm, -d)):
+        for h_, d_ in ((hp, d), (hm, -d)):
+            r_ = _ratio(h_, task(d_)[0])
             better = need & (r_ < upper)
             upper = jnp.where(better, r_, upper)
             upper_dir = jnp.where(better, d_, upper_dir)
-        is_flat = jnp.maximum(ext_p, ext_m) <= cfg.flat_tol
+        is_flat = jnp.maximum(ext_p, ext_m) <= tols.flat_tol
         use_p = ext_p >= ext_m
         s = jnp.where(use_p, sp, sm)
         lbl = jax.tree_util.tree_map(lambda a, b: jnp.where(use_p, a, b), lp, lm)
@@ -187,188 +208,246 @@ def complete_simplex(oracle, dist: DistanceState, cfg: HullConfig, task: Callabl
         idx = jnp.where(add, count, V)
         verts = verts.at[idx].set(s, mode="drop")
         labels = jax.tree_util.tree_map(lambda a, v: a.at[idx].set(v, mode="drop"), labels, lbl)
-        count = count + add.astype(jnp.int32)
-        flat = flat | (need & is_flat)
+        return (verts, labels, count + add.astype(jnp.int32), upper, upper_dir,
+                flat | (need & is_flat))
+
+    verts, labels, count, upper, upper_dir, flat = jax.lax.fori_loop(
+        0, DIM, add_direction,
+        (verts, labels, count, dist.upper, dist.upper_dir, jnp.bool_(False)))
     return verts, labels, count, upper, upper_dir, flat
 
 
-def hull_growth(oracle, dist: DistanceState, cfg: HullConfig,
-                task: Callable | None = None, skip=False) -> HullResult:
-    """Grow the inner polytope until the bounds meet (one grasp).
+def _score(n, o, task):
+    hk, _ = jax.vmap(task)(n)
+    return _ratio(o, hk)
 
-    Args:
-      oracle: support oracle of W.
-      dist: the distance phase's final state (its corral seeds the simplex).
-      cfg: sizes and absolute tolerances.
-      task: ``u -> (h_K(u), y_K(u))``, the task set's support value and
-        maximiser; None for the unit ball (Ferrari-Canny).
-      skip: bool; when True the loop starts finished (rows that the distance
-        phase already settled cost no hull iterations).
-    Returns:
-      A :class:`HullResult`.
-    """
-    task = _ball_task if task is None else task
+
+def init_state(oracle, dist, tols: HullTolerances, sizes: HullSizes, task: Callable, skip):
+    """Initial simplex of one grasp (see :func:`complete_simplex`)."""
     dtype = oracle.dtype
-    F, V, H = cfg.facets, cfg.vertices, cfg.horizon
-    verts, labels, count, upper, upper_dir, flat = complete_simplex(oracle, dist, cfg, task)
-
-    # Initial simplex: facet j omits vertex j; its ridge opposite vertex i is
-    # shared with facet i.
+    F = sizes.facets
+    verts, labels, count, upper, upper_dir, flat = complete_simplex(oracle, dist, tols, sizes,
+                                                                    task)
+    # Facet j omits vertex j; its ridge opposite vertex i is shared with facet i.
     interior = jnp.mean(verts[:DIM + 1], axis=0)
     idx7 = jnp.arange(DIM + 1)
-    simplex_fv = jnp.stack([jnp.concatenate([idx7[:j], idx7[j + 1:]]) for j in range(DIM + 1)])
-    simplex_fv = simplex_fv.astype(jnp.int32)
-    fn0, fo0, ok0 = linalg_small.vmap_facet_normal(verts[simplex_fv], interior, cfg.dup_tol)
-
-    def score_of(n, o):
-        hk, _ = jax.vmap(task)(n)
-        return jnp.where(hk > 0, o / jnp.where(hk > 0, hk, 1.0), jnp.inf)
-
-    fs0 = score_of(fn0, fo0)
+    simplex_fv = jnp.stack([jnp.concatenate([idx7[:j], idx7[j + 1:]])
+                            for j in range(DIM + 1)]).astype(jnp.int32)
+    fn0, fo0, ok0 = linalg_small.vmap_facet_normal(verts[simplex_fv], interior, tols.dup_tol)
+    fs0 = _score(fn0, fo0, task)
     fv = jnp.zeros((F, DIM), jnp.int32).at[:DIM + 1].set(simplex_fv)
     nb = jnp.zeros((F, DIM), jnp.int32).at[:DIM + 1].set(simplex_fv)
     fn = jnp.zeros((F, DIM), dtype).at[:DIM + 1].set(fn0)
     fo = jnp.zeros((F,), dtype).at[:DIM + 1].set(fo0)
     fs = jnp.full((F,), jnp.inf, dtype).at[:DIM + 1].set(fs0)
     alive = jnp.zeros((F,), bool).at[:DIM + 1].set(True)
-    bad_simplex = flat | (count < DIM + 1) | ~jnp.all(ok0)
+    freelist = jnp.arange(F, dtype=jnp.int32) + DIM + 1
+    bad = flat | (count < DIM + 1) | ~jnp.all(ok0)
+    state = HullState(
+        verts=verts, labels=labels, nv=jnp.int32(DIM + 1), fv=fv, fn=fn, fo=fo, fs=fs,
+        alive=alive, nb=nb, ridge_new=jnp.zeros((F, DIM), jnp.int32), freelist=freelist,
+        nfree=jnp.int32(F - DIM - 1), interior=interior, upper=upper, upper_dir=upper_dir,
+        iterations=jnp.int32(0), done=bad | skip, converged=jnp.bool_(False),
+        capacity=jnp.bool_(False), degenerate=bad, live=jnp.int32(DIM + 1),
+        peak_facets=jnp.int32(DIM + 1), peak_horizon=jnp.int32(0), peak_visible=jnp.int32(0))
+    return state, flat, bad
 
-    state = HullState(verts, labels, jnp.int32(DIM + 1), fv, fn, fo, fs, alive, nb, interior,
-                      upper, upper_dir, jnp.int32(0), bad_simplex | skip, jnp.bool_(False),
-                      jnp.bool_(False), bad_simplex, jnp.int32(0), jnp.int32(DIM + 1),
-                      jnp.int32(0))
 
-    def cond(s: HullState):
-        return ~s.done
+def _walk_partners(fa, ridge, valid, visible, fv, nb, ridge_new):
+    """Neighbouring new facets across each new ridge, by walking the horizon.
 
-    def body(s: HullState):
-        score = jnp.where(s.alive, s.fs, jnp.inf)
-        f = jnp.argmin(score).astype(jnp.int32)
-        lo = score[f]
-        u = s.fn[f]
-        h, p, lbl = oracle.support(u)
-        hk, _ = task(u)
-        ratio = jnp.where(hk > 0, h / jnp.where(hk > 0, hk, 1.0), jnp.inf)
-        better = ratio < s.upper
-        upper = jnp.where(better, ratio, s.upper)
-        upper_dir = jnp.where(better, u, s.upper_dir)
-        used_v = jnp.arange(V) < s.nv
-        dmin = jnp.min(jnp.where(used_v, dot(s.verts - p, s.verts - p), jnp.inf))
-        duplicate = dmin <= cfg.dup_tol ** 2
-        # A support point that does not clear the visibility margin cannot be
-        # inserted, so the facet is final to that margin.
-        final_facet = (h - s.fo[f] <= cfg.vis_tol) | duplicate
-        converged = (upper - lo <= gap_tol(cfg, lo)) | final_facet
-        out_of_iters = s.iterations >= cfg.max_iters
-        stop = converged | out_of_iters
+    New facet ``a`` is ``ridge[a] + {s}``; its ridge opposite ``ridge[a, i]``
+    contains the 4-face ``K = ridge[a] - {ridge[a, i]}`` plus ``s``.  The
+    other new facet on that ridge comes from the other horizon ridge
+    containing K, found by rotating around K from ``fa[a]`` through visible
+    facets until the next facet is not visible.
 
-        # --- visible region: flood from f through adjacency -------------------
-        cand = s.alive & (matvec(s.fn, p) - s.fo > cfg.vis_tol)
-        vis0 = jnp.zeros((F,), bool).at[f].set(True) & cand
+    Returns:
+      ``(partner (H, 5) int32 new-facet index, ok)``.
+    """
+    H = ridge.shape[0]
+    sub = jnp.array([[j for j in range(5) if j != i] for i in range(5)], jnp.int32)  # (5, 4)
+    K = ridge[:, sub]                                   # (H, 5, 4)
+    cur0 = jnp.broadcast_to(fa[:, None], (H, 5))
+    cross0 = ridge                                      # cross away from ridge[a, i]
+    done0 = ~jnp.broadcast_to(valid[:, None], (H, 5))
+    partner0 = jnp.zeros((H, 5), jnp.int32)
 
-        def vcond(c):
-            return c[1]
+    def cond(c):
+        _, _, done, _, k = c
+        return ~jnp.all(done) & (k < MAX_WALK)
 
-        def vbody(c):
-            vis, _ = c
-            grown = cand & (vis | jnp.any(vis[s.nb], axis=1))
-            return grown, jnp.any(grown != vis)
+    def body(c):
+        cur, cross, done, partner, k = c
+        cv = fv[cur]                                    # (H, 5, 6)
+        pos = jnp.argmax(cv == cross[..., None], axis=-1)
+        nxt = jnp.take_along_axis(nb[cur], pos[..., None], axis=-1)[..., 0]
+        found = ~done & ~visible[nxt]
+        hit = jnp.take_along_axis(ridge_new[cur], pos[..., None], axis=-1)[..., 0]
+        in_k = jnp.any(cv[..., :, None] == K[..., None, :], axis=-1)   # (H, 5, 6)
+        other = ~in_k & (cv != cross[..., None])
+        keep = jnp.take_along_axis(cv, jnp.argmax(other, axis=-1)[..., None], axis=-1)[..., 0]
+        step = ~done & ~found
+        return (jnp.where(step, nxt, cur), jnp.where(step, keep, cross), done | found,
+                jnp.where(found, hit, partner), k + 1)
 
-        visible, _ = jax.lax.while_loop(vcond, vbody, (vis0, jnp.bool_(True)))
+    _, _, done, partner, _ = jax.lax.while_loop(
+        cond, body, (cur0, cross0, done0, partner0, jnp.int32(0)))
+    a = jnp.arange(H, dtype=jnp.int32)[:, None]
+    ok = jnp.all(done) & jnp.all(jnp.where(valid[:, None], (partner != a) & (partner >= 0)
+                                           & (partner < H), True))
+    return partner, ok
 
-        # --- horizon ridges ----------------------------------------------------
-        hz = visible[:, None] & ~visible[s.nb]
-        n_h = jnp.sum(hz).astype(jnp.int32)
-        flat_idx = _first_true(hz.reshape(-1), H, F * DIM)
-        valid = jnp.arange(H) < n_h
-        fa = jnp.where(valid, flat_idx // DIM, 0)
-        ja = jnp.where(valid, flat_idx % DIM, 0)
-        free = ~s.alive | visible
-        slots = _first_true(free, H, F)
-        enough_slots = jnp.sum(free) >= n_h
-        cap_hit = (n_h > H) | ~enough_slots | (s.nv >= V)
 
-        nv = s.nv
-        keep = jnp.arange(DIM - 1)[None, :] + (jnp.arange(DIM - 1)[None, :] >= ja[:, None])
-        ridge = jnp.take_along_axis(s.fv[fa], keep, axis=1)            # (H, 5)
-        new_fv = jnp.concatenate([ridge, jnp.full((H, 1), nv, jnp.int32)], axis=1)
-        verts = s.verts.at[jnp.minimum(nv, V - 1)].set(
-            jnp.where(nv < V, p, s.verts[jnp.minimum(nv, V - 1)]))
-        n_new, o_new, ok_new = linalg_small.vmap_facet_normal(verts[new_fv], s.interior,
-                                                              cfg.dup_tol)
-        degenerate_new = jnp.any(valid & ~ok_new)
-        s_new = score_of(n_new, o_new)
-        g = jnp.take_along_axis(s.nb[fa], ja[:, None], axis=1)[:, 0]   # (H,)
-        kg = jnp.argmax(s.nb[g] == fa[:, None], axis=1).astype(jnp.int32)
+def step(state: HullState, oracle, tols: HullTolerances, sizes: HullSizes, task: Callable):
+    """One hull-growth iteration of one grasp (no writes once ``done``)."""
+    F, V, H, VIS = sizes.facets, sizes.vertices, sizes.horizon, sizes.visible
+    s = state
+    score = jnp.where(s.alive, s.fs, jnp.inf)
+    f = jnp.argmin(score).astype(jnp.int32)
+    lo = score[f]
+    u = s.fn[f]
+    h, p, lbl = oracle.support(u)
+    ratio = _ratio(h, task(u)[0])
+    better = ~s.done & (ratio < s.upper)
+    upper = jnp.where(better, ratio, s.upper)
+    upper_dir = jnp.where(better, u, s.upper_dir)
+    used_v = jnp.arange(V) < s.nv
+    dp = s.verts - p
+    duplicate = jnp.min(jnp.where(used_v, dot(dp, dp), jnp.inf)) <= tols.dup_tol ** 2
+    # A support point that does not clear the visibility margin cannot be
+    # inserted, so the facet is final to that margin.
+    final_facet = (h - s.fo[f] <= tols.vis_tol) | duplicate
+    converged = (upper - lo <= gap_tol(tols, lo)) | final_facet
+    stop = converged | (s.iterations >= sizes.max_iters)
 
-        # --- adjacency among new facets via sorted ridge keys -------------------
-        r = ridge
-        sub = [(1, 2, 3, 4), (0, 2, 3, 4), (0, 1, 3, 4), (0, 1, 2, 4), (0, 1, 2, 3)]
-        keys = jnp.stack([_pack4(r[:, a], r[:, b], r[:, c], r[:, d]) for a, b, c, d in sub],
-                         axis=1)                                           # (H, 5)
-        keys = jnp.where(valid[:, None], keys, jnp.uint32(0xFFFFFFFF))
-        order = jnp.argsort(keys.reshape(-1))
-        ks = keys.reshape(-1)[order]
-        e1, e2 = order[0::2], order[1::2]
-        pair_valid = jnp.arange(H * (DIM - 1) // 2) < (n_h * (DIM - 1)) // 2
-        matched = jnp.all(jnp.where(pair_valid, ks[0::2] == ks[1::2], True))
-        topology_ok = matched & ((n_h * (DIM - 1)) % 2 == 0)
-        a1, i1 = e1 // (DIM - 1), e1 % (DIM - 1)
-        a2, i2 = e2 // (DIM - 1), e2 % (DIM - 1)
-        nb_new = jnp.zeros((H, DIM), jnp.int32).at[:, DIM - 1].set(g)
-        tgt_a1 = jnp.where(pair_valid, a1, H)
-        tgt_a2 = jnp.where(pair_valid, a2, H)
-        nb_new = nb_new.at[tgt_a1, i1].set(slots[a2], mode="drop")
-        nb_new = nb_new.at[tgt_a2, i2].set(slots[a1], mode="drop")
+    # --- visible facets and the horizon -----------------------------------
+    visible = s.alive & (matvec(s.fn, p) - s.fo > tols.vis_tol)
+    n_vis = jnp.sum(visible, dtype=jnp.int32)
+    vis_list = _first_true(visible, VIS, F)
+    vis_ok = jnp.arange(VIS) < n_vis
+    vis_c = jnp.minimum(vis_list, F - 1)
+    hz = vis_ok[:, None] & ~visible[s.nb[vis_c]]
+    n_h = jnp.sum(hz, dtype=jnp.int32)
+    hz_idx = _first_true(hz.reshape(-1), H, VIS * DIM)
+    valid = jnp.arange(H) < n_h
+    fa = jnp.where(valid, vis_list[jnp.minimum(hz_idx // DIM, VIS - 1)], 0)
+    ja = jnp.where(valid, hz_idx % DIM, 0)
 
-        insert_ok = ~cap_hit & topology_ok & ~degenerate_new & (n_h > 0)
-        do_insert = ~stop & insert_ok
-        tgt = jnp.where(valid & do_insert, slots, F)
-        fv = s.fv.at[tgt].set(new_fv, mode="drop")
-        fn = s.fn.at[tgt].set(n_new, mode="drop")
-        fo = s.fo.at[tgt].set(o_new, mode="drop")
-        fs = s.fs.at[tgt].set(s_new, mode="drop")
-        nb = s.nb.at[tgt].set(nb_new, mode="drop")
-        g_tgt = jnp.where(valid & do_insert, g, F)
-        nb = nb.at[g_tgt, kg].set(slots, mode="drop")
-        alive = jnp.where(do_insert, s.alive & ~visible, s.alive)
-        alive = alive.at[tgt].set(True, mode="drop")
-        labels = jax.tree_util.tree_map(
-            lambda a, v: a.at[jnp.where(do_insert, nv, V)].set(v, mode="drop"), s.labels, lbl)
+    # --- slots: reuse visible facets first, then pop the free list ---------
+    a = jnp.arange(H, dtype=jnp.int32)
+    pop = jnp.maximum(n_h - n_vis, 0)
+    pop_pos = jnp.clip(s.nfree - 1 - (a - n_vis), 0, F - 1)
+    slots = jnp.where(a < n_vis, vis_list[jnp.minimum(a, VIS - 1)], s.freelist[pop_pos])
+    cap_hit = (n_vis > VIS) | (n_h > H) | (pop > s.nfree) | (s.nv >= V)
 
-        failed = ~stop & ~insert_ok
-        done = stop | failed
-        return HullState(
-            verts=jnp.where(do_insert, verts, s.verts), labels=labels,
-            nv=nv + do_insert.astype(jnp.int32), fv=fv, fn=fn, fo=fo, fs=fs, alive=alive, nb=nb,
-            interior=s.interior, upper=upper, upper_dir=upper_dir,
-            iterations=s.iterations + do_insert.astype(jnp.int32),
-            done=done, converged=converged,
-            capacity=failed & cap_hit,
-            degenerate=s.degenerate | (failed & ~cap_hit),
-            best=f,
-            peak_facets=jnp.maximum(s.peak_facets, jnp.sum(alive).astype(jnp.int32)),
-            peak_horizon=jnp.maximum(s.peak_horizon, jnp.where(stop, 0, n_h)))
+    # --- new facets ----------------------------------------------------------
+    nv = s.nv
+    keep = jnp.arange(DIM - 1)[None, :] + (jnp.arange(DIM - 1)[None, :] >= ja[:, None])
+    fa_v = s.fv[fa]
+    ridge = jnp.take_along_axis(fa_v, keep, axis=1)                       # (H, 5)
+    new_fv = jnp.concatenate([ridge, jnp.full((H, 1), nv, jnp.int32)], axis=1)
+    verts = s.verts.at[jnp.where(~s.done, nv, V)].set(p, mode="drop")
+    n_new, o_new, ok_new = linalg_small.vmap_facet_normal(verts[new_fv], s.interior,
+                                                          tols.dup_tol)
+    s_new = _score(n_new, o_new, task)
+    g = jnp.take_along_axis(s.nb[fa], ja[:, None], axis=1)[:, 0]
+    kg = jnp.argmax(s.nb[g] == fa[:, None], axis=1).astype(jnp.int32)
+    ridge_new = s.ridge_new.at[jnp.where(valid & ~s.done, fa, F), ja].set(a, mode="drop")
+    partner, walk_ok = _walk_partners(fa, ridge, valid, visible, s.fv, s.nb, ridge_new)
+    nb_new = jnp.concatenate([slots[partner], g[:, None]], axis=1)
 
-    final = jax.lax.while_loop(cond, body, state)
+    attempt = ~s.done & ~stop
+    topology_ok = walk_ok & ~jnp.any(valid & ~ok_new) & (n_h > 0)
+    do = attempt & ~cap_hit & topology_ok
+    failed = attempt & ~do
+    tgt = jnp.where(valid & do, slots, F)
+    b = jnp.arange(VIS, dtype=jnp.int32)
+    leftover = do & (b >= n_h) & (b < n_vis)
+    lt = jnp.where(leftover, vis_list, F)
+    push_pos = jnp.where(leftover, s.nfree + (b - n_h), F)
+    n_left = jnp.maximum(n_vis - n_h, 0)
+    done = s.done | stop | failed
+    live = s.live + jnp.where(do, n_h - n_vis, 0)
+    return HullState(
+        verts=verts,
+        labels=jax.tree_util.tree_map(
+            lambda arr, v: arr.at[jnp.where(do, nv, V)].set(v, mode="drop"), s.labels, lbl),
+        nv=nv + do.astype(jnp.int32),
+        fv=s.fv.at[tgt].set(new_fv, mode="drop"),
+        fn=s.fn.at[tgt].set(n_new, mode="drop"),
+        fo=s.fo.at[tgt].set(o_new, mode="drop"),
+        fs=s.fs.at[tgt].set(s_new, mode="drop"),
+        alive=s.alive.at[lt].set(False, mode="drop").at[tgt].set(True, mode="drop"),
+        nb=s.nb.at[tgt].set(nb_new, mode="drop").at[jnp.where(valid & do, g, F), kg].set(
+            slots, mode="drop"),
+        ridge_new=ridge_new,
+        freelist=s.freelist.at[push_pos].set(vis_list, mode="drop"),
+        nfree=s.nfree + jnp.where(do, n_left - pop, 0),
+        interior=s.interior,
+        upper=upper, upper_dir=upper_dir,
+        iterations=s.iterations + do.astype(jnp.int32),
+        done=done,
+        converged=s.converged | (~s.done & converged),
+        capacity=s.capacity | (failed & cap_hit),
+        degenerate=s.degenerate | (failed & ~cap_hit),
+        live=live,
+        peak_facets=jnp.maximum(s.peak_facets, live),
+        peak_horizon=jnp.maximum(s.peak_horizon, jnp.where(attempt, n_h, 0)),
+        peak_visible=jnp.maximum(s.peak_visible, jnp.where(attempt, n_vis, 0)),
+    )
 
-    # Certified lower bound and the optimum's support set.
-    score = jnp.where(final.alive, final.fs, jnp.inf)
+
+def finalize(state: HullState, flat, bad, tols: HullTolerances, task: Callable) -> HullResult:
+    """Certified bound and the optimum's support set of one grasp."""
+    dtype = state.fo.dtype
+    score = jnp.where(state.alive, state.fs, jnp.inf)
     f = jnp.argmin(score)
     lower = score[f]
-    min_offset = jnp.min(jnp.where(final.alive, final.fo, jnp.inf))
-    origin_inside = (min_offset >= 0) & ~bad_simplex
-    direction = final.fn[f]
-    fverts = final.verts[final.fv[f]]
-    _, yk = task(direction)
-    foot = lower * yk
-    lam6 = linalg_small.barycentric(fverts, foot, cfg.dup_tol)
+    min_offset = jnp.min(jnp.where(state.alive, state.fo, jnp.inf))
+    origin_inside = (min_offset >= 0) & ~bad
+    direction = state.fn[f]
+    fverts = state.verts[state.fv[f]]
+    foot = lower * task(direction)[1]
+    lam6 = linalg_small.barycentric(fverts, foot, tols.dup_tol)
     weights = jnp.concatenate([lam6, jnp.zeros((1,), dtype)])
-    idx7 = jnp.concatenate([final.fv[f], final.fv[f][:1]])
-    flabels = jax.tree_util.tree_map(lambda a: a[idx7], final.labels)
-    return HullResult(lower=lower, upper=final.upper, upper_dir=final.upper_dir,
-                      direction=direction, labels=flabels, weights=weights,
-                      iterations=final.iterations, converged=final.converged & ~bad_simplex,
-                      capacity=final.capacity, degenerate=final.degenerate, flat=flat,
-                      origin_inside=origin_inside, peak_facets=final.peak_facets,
-                      peak_horizon=final.peak_horizon)
+    idx7 = jnp.concatenate([state.fv[f], state.fv[f][:1]])
+    flabels = jax.tree_util.tree_map(lambda arr: arr[idx7], state.labels)
+    return HullResult(
+        lower=lower, upper=state.upper, upper_dir=state.upper_dir, direction=direction,
+        labels=flabels, weights=weights, iterations=state.iterations,
+        converged=state.converged & ~bad, capacity=state.capacity,
+        degenerate=state.degenerate, flat=flat, origin_inside=origin_inside,
+        peak_facets=state.peak_facets, peak_horizon=state.peak_horizon,
+        peak_visible=state.peak_visible)
+
+
+def hull_growth_batched(oracles, dist, tols: HullTolerances, sizes: HullSizes,
+                        task: Callable | None = None, skip=None) -> HullResult:
+    """Grow every grasp's inner polytope until its bounds meet.
+
+    Args:
+      oracles: batched support oracles (pytree with leading batch axis).
+      dist: batched :class:`gqjax.distance.DistanceState`.
+      tols: batched :class:`HullTolerances`.
+      sizes: static :class:`HullSizes`.
+      task: per-grasp ``u -> (h_K(u), y_K(u))`` of the task set (shared by the
+        batch), or None for the unit ball (Ferrari-Canny).
+      skip: (B,) bool rows settled elsewhere (they cost no iterations).
+    Returns:
+      Batched :class:`HullResult`.
+    """
+    task = ball_task if task is None else task
+    if skip is None:
+        skip = jnp.zeros(dist.inside.shape, bool)
+    state, flat, bad = jax.vmap(
+        lambda o, d, t, k: init_state(o, d, t, sizes, task, k))(oracles, dist, tols, skip)
+
+    def cond(st):
+        return ~jnp.all(st.done)
+
+    def body(st):
+        return jax.vmap(lambda x, o, t: step(x, o, t, sizes, task))(st, oracles, tols)
+
+    final = jax.lax.while_loop(cond, body, state)
+    return jax.vmap(lambda st, fl, bd, t: finalize(st, fl, bd, t, task))(final, flat, bad, tols)

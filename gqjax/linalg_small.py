@@ -14,41 +14,28 @@ import jax
 import jax.numpy as jnp
 
 
-# Contractions are unrolled, left to right, over their (small) axis rather
-# than written with ``@`` or ``sum(a * b)``: XLA lowers small batched
-# dot_generals to library calls, and may rewrite reduce(multiply) into one,
-# with a summation order that depends on the batch shape, so a row's result
-# would change with the batch it sits in.  Unrolled adds are plain
-# elementwise ops: the same order for every row, and (on GPU) fused into the
-# surrounding kernels instead of separate cuBLAS launches.
+# Small contractions go through these helpers (multiply + reduce over the
+# minor axis) rather than ``@``: XLA lowers small batched dot_generals to
+# library GEMM calls (cuBLAS launches on GPU that break the surrounding
+# fusion), while multiply-reduce stays inside fused elementwise kernels.
 def sum_last(x: jax.Array) -> jax.Array:
-    """Sum over the last axis in a fixed left-to-right order."""
-    acc = x[..., 0]
-    for i in range(1, x.shape[-1]):
-        acc = acc + x[..., i]
-    return acc
+    """Sum over the last axis."""
+    return jnp.sum(x, axis=-1)
 
 
 def dot(a: jax.Array, b: jax.Array) -> jax.Array:
-    """``sum(a * b)`` over the last axis (broadcasting), fixed order."""
-    a, b = jnp.broadcast_arrays(a, b)
-    acc = a[..., 0] * b[..., 0]
-    for i in range(1, a.shape[-1]):
-        acc = acc + a[..., i] * b[..., i]
-    return acc
+    """``sum(a * b)`` over the last axis (broadcasting)."""
+    return jnp.sum(a * b, axis=-1)
 
 
 def matvec(m: jax.Array, v: jax.Array) -> jax.Array:
     """``m @ v`` for (..., K, d) by (..., d)."""
-    return dot(m, v[..., None, :])
+    return jnp.sum(m * v[..., None, :], axis=-1)
 
 
 def vecmat(c: jax.Array, m: jax.Array) -> jax.Array:
-    """``c @ m`` for (..., K) by (..., K, d), fixed order over K."""
-    acc = c[..., 0, None] * m[..., 0, :]
-    for i in range(1, m.shape[-2]):
-        acc = acc + c[..., i, None] * m[..., i, :]
-    return acc
+    """``c @ m`` for (..., K) by (..., K, d)."""
+    return jnp.sum(c[..., :, None] * m, axis=-2)
 
 
 def masked_gram_schmidt(cols: jax.Array, mask: jax.Array, tiny: jax.Array):
@@ -164,3 +151,4 @@ def barycentric(verts: jax.Array, point: jax.Array, tiny: jax.Array) -> jax.Arra
 
 
 vmap_facet_normal = jax.vmap(facet_normal, in_axes=(0, None, None))
+

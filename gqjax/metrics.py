@@ -26,11 +26,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gqjax import driver, validation
+from gqjax import defaults, driver, validation
 from gqjax import wrench as wrench_lib
 from gqjax.linalg_small import dot
 from gqjax.model import GraspModel
-from gqjax.quality import Config, Quality, Solution, invalid_quality, solve
+from gqjax.quality import Config, Quality, Solution, Status, invalid_quality, solve_batched
 from gqjax.support import ContactOracle, MinkowskiOracle, PointSetOracle
 
 sg = jax.lax.stop_gradient
@@ -75,27 +75,39 @@ def _sanitize_contacts(points, normals, mask, mu):
     return valid, points, normals, mask, mu
 
 
-def contact_quality_one(points, normals, mask, mu, model: GraspModel, rc, task=None):
-    """Quality of one contact grasp (the vmapped core).
+def contact_quality(points, normals, mask, mu, model: GraspModel, rc, task=None):
+    """Quality of a batch of contact grasps (the traceable core).
 
     Args:
-      points, normals: (m, 3).
-      mask: (m,) bool contacts in use.
-      mu: (m,) friction per contact (traced; overrides ``model.friction``).
+      points, normals: (B, m, 3).
+      mask: (B, m) bool contacts in use.
+      mu: (B, m) friction per contact (overrides ``model.friction``).
       model: GraspModel (static cone/norm; traced scale/centre/soft finger).
       rc: ResolvedConfig.
-      task: optional ``u -> (h_K, y_K)`` task-set support (no gradient).
+      task: optional per-grasp ``u -> (h_K, y_K)`` task-set support shared by
+        the batch (held constant: no gradient flows into K).
     Returns:
-      (Quality, Solution) for the grasp.
+      ``(Quality, Solution)`` with leading axis B; Quality's value/lower carry
+      the envelope-theorem gradient.
     """
-    valid, points, normals, mask, mu = _sanitize_contacts(points, normals, mask, mu)
-    model_g = model.replace(friction=mu)
-    basis = wrench_lib.contact_basis(points, normals, model_g)
-    rim = wrench_lib.rim_coefficients(model, basis.dtype) if model.linearized else None
-    oracle = ContactOracle(sg(basis), rim, mask, model.norm)
-    sol = solve(oracle, rc, task=task)
-    q = _with_gradient(sol, oracle._replace(basis=basis))
-    return invalid_quality(q, ~valid), sol
+    valid, points, normals, mask, mu = jax.vmap(_sanitize_contacts)(points, normals, mask, mu)
+    basis = jax.vmap(lambda p, n, m_: wrench_lib.contact_basis(p, n, model.replace(friction=m_)))(
+        points, normals, mu)
+    B = basis.shape[0]
+    rim = None
+    if model.linearized:
+        rim = jnp.broadcast_to(wrench_lib.rim_coefficients(model, basis.dtype),
+                               (B,) + (model.edges, 4))
+    oracles = ContactOracle(sg(basis), rim, mask, model.norm)
+    sol = solve_batched(oracles, rc, task=task)
+    q = jax.vmap(_with_gradient)(sol, oracles._replace(basis=basis))
+    return jax.vmap(invalid_quality)(q, ~valid), sol
+
+
+def contact_quality_one(points, normals, mask, mu, model: GraspModel, rc, task=None):
+    """:func:`contact_quality` for one grasp ((m, 3) inputs); prefer the batched form."""
+    q, sol = contact_quality(points[None], normals[None], mask[None], mu[None], model, rc, task)
+    return (jax.tree_util.tree_map(lambda x: x[0], q), jax.tree_util.tree_map(lambda x: x[0], sol))
 
 
 def _contact_generators(model: GraspModel, m: int) -> int:
@@ -112,12 +124,8 @@ def _contacts_batched(points, normals, mask, mu, ts, center, soft, *, rc, cone, 
     # Friction is per contact and traced (it comes in as ``mu``); the pytree
     # constructor skips validation of traced leaves.
     model = GraspModel.tree_unflatten((cone, norm), (1.0, ts, center, soft))
-
-    def one(p, n, mk, m_):
-        q, _ = contact_quality_one(p, n, mk, m_, model, rc)
-        return q
-
-    return jax.vmap(one)(points, normals, mask, mu)
+    q, _ = contact_quality(points, normals, mask, mu, model, rc)
+    return q
 
 
 def ferrari_canny(points, normals, model: GraspModel, *, mask=None, tol=None, max_iters=None,
@@ -157,7 +165,12 @@ def ferrari_canny(points, normals, model: GraspModel, *, mask=None, tol=None, ma
         raise ValueError(f"friction of shape {np.shape(model.friction)} does not broadcast "
                          f"to the contacts' shape {batch_shape + (m,)}") from exc
     cfg = _merge_config(config, tol, max_iters)
-    rc = cfg.resolve(dtype, exact=not model.linearized, generators=_contact_generators(model, m))
+    gens = _contact_generators(model, m)
+
+    def resolve(c):
+        return c.resolve(dtype, exact=not model.linearized, generators=gens)
+
+    resolve(cfg)  # validate before tracing
     B = int(np.prod(batch_shape, dtype=np.int64))
     flat = (points.reshape(B, m, 3), normals.reshape(B, m, 3), mask.reshape(B, m),
             mu.reshape(B, m))
@@ -165,14 +178,23 @@ def ferrari_canny(points, normals, model: GraspModel, *, mask=None, tol=None, ma
     center = jnp.zeros(3, dtype) if model.center is None else jnp.asarray(model.center, dtype)
     soft = None if model.soft_finger is None else jnp.asarray(model.soft_finger, dtype)
 
-    def fn(p, n, mk, mu_):
-        return _contacts_batched(p, n, mk, mu_, ts, center, soft, rc=rc, cone=model.cone,
-                                 norm=model.norm)
+    def make_fn(rc):
+        def fn(p, n, mk, mu_):
+            return _contacts_batched(p, n, mk, mu_, ts, center, soft, rc=rc, cone=model.cone,
+                                     norm=model.norm)
+        return fn
 
-    out = driver.run_chunked(fn, flat, B, chunk_size=chunk_size,
-                             bytes_per_grasp=driver.state_bytes(rc, m * 4 * points.dtype.itemsize),
-                             progress=progress)
+    out = _solve(make_fn, cfg, resolve, flat, B, chunk_size, progress,
+                 label_bytes=m * 4 * points.dtype.itemsize)
     return _reshape(out, batch_shape)
+
+
+def _solve(make_fn, cfg, resolve, flat, B, chunk_size, progress, *, label_bytes, extra_bytes=0):
+    return driver.solve_with_retry(
+        make_fn, cfg, resolve, flat, B, chunk_size=chunk_size,
+        bytes_per_grasp=lambda rc: driver.state_bytes(rc, label_bytes) + extra_bytes,
+        progress=progress, retries=defaults.CAPACITY_RETRIES, growth=defaults.CAPACITY_GROWTH,
+        capacity_flag=int(Status.CAPACITY))
 
 
 def _reshape(q: Quality, batch_shape) -> Quality:
@@ -190,19 +212,24 @@ def _point_valid(points, mask):
     return ok
 
 
+def _sanitize_points(w, mk):
+    valid = _point_valid(w, mk)
+    w_safe = jnp.where(valid & mk[..., None], w, 0.0)
+    w_safe = jnp.where(jnp.isfinite(w_safe), w_safe, 0.0)
+    mk_safe = jnp.where(valid, mk, jnp.ones_like(mk))
+    return valid, w_safe, mk_safe
+
+
+def _quality_of(oracles_grad, stopped, rc, valid, task=None):
+    sol = solve_batched(stopped, rc, task=task)
+    q = jax.vmap(_with_gradient)(sol, oracles_grad)
+    return jax.vmap(invalid_quality)(q, ~valid)
+
+
 @functools.partial(jax.jit, static_argnames=("rc",))
 def _points_batched(points, mask, *, rc):
-    def one(w, mk):
-        valid = _point_valid(w, mk)
-        w_safe = jnp.where(valid, jnp.where(mk[:, None], w, 0.0), 0.0)
-        mk_safe = jnp.where(valid, mk, jnp.ones_like(mk))
-        w_safe = jnp.where(jnp.isfinite(w_safe), w_safe, 0.0)
-        oracle = PointSetOracle(sg(w_safe), mk_safe)
-        sol = solve(oracle, rc)
-        q = _with_gradient(sol, oracle._replace(points=w_safe))
-        return invalid_quality(q, ~valid)
-
-    return jax.vmap(one)(points, mask)
+    valid, w, mk = jax.vmap(_sanitize_points)(points, mask)
+    return _quality_of(PointSetOracle(w, mk), PointSetOracle(sg(w), mk), rc, valid)
 
 
 def point_set_quality(wrenches, *, mask=None, tol=None, max_iters=None,
@@ -223,33 +250,26 @@ def point_set_quality(wrenches, *, mask=None, tol=None, max_iters=None,
     if mask is None:
         mask = jnp.ones(batch_shape + (n,), bool)
     cfg = _merge_config(config, tol, max_iters)
-    rc = cfg.resolve(w.dtype, exact=False, generators=n)
+
+    def resolve(c):
+        return c.resolve(w.dtype, exact=False, generators=n)
+
+    resolve(cfg)
     B = int(np.prod(batch_shape, dtype=np.int64))
     flat = (w.reshape(B, n, 6), mask.reshape(B, n))
 
-    def fn(a, b):
-        return _points_batched(a, b, rc=rc)
+    def make_fn(rc):
+        return lambda a, b: _points_batched(a, b, rc=rc)
 
-    out = driver.run_chunked(fn, flat, B, chunk_size=chunk_size,
-                             bytes_per_grasp=driver.state_bytes(rc, 4) + n * 6 * w.dtype.itemsize,
-                             progress=progress)
+    out = _solve(make_fn, cfg, resolve, flat, B, chunk_size, progress, label_bytes=4,
+                 extra_bytes=n * 6 * w.dtype.itemsize)
     return _reshape(out, batch_shape)
 
 
 @functools.partial(jax.jit, static_argnames=("rc",))
 def _minkowski_batched(sets, mask, *, rc):
-    def one(s, mk):
-        finite = jnp.all(jnp.isfinite(s), axis=-1)
-        valid = jnp.all(finite | ~mk) & jnp.any(mk)
-        s_safe = jnp.where(valid & mk[..., None], s, 0.0)
-        s_safe = jnp.where(jnp.isfinite(s_safe), s_safe, 0.0)
-        mk_safe = jnp.where(valid, mk, jnp.ones_like(mk))
-        oracle = MinkowskiOracle(sg(s_safe), mk_safe)
-        sol = solve(oracle, rc)
-        q = _with_gradient(sol, oracle._replace(sets=s_safe))
-        return invalid_quality(q, ~valid)
-
-    return jax.vmap(one)(sets, mask)
+    valid, s_, mk = jax.vmap(_sanitize_points)(sets, mask)
+    return _quality_of(MinkowskiOracle(s_, mk), MinkowskiOracle(sg(s_), mk), rc, valid)
 
 
 def minkowski_quality(sets, *, mask=None, tol=None, max_iters=None,
@@ -275,14 +295,18 @@ def minkowski_quality(sets, *, mask=None, tol=None, max_iters=None,
     else:
         mask = jnp.ones(batch_shape + (m, k), bool)
     cfg = _merge_config(config, tol, max_iters)
-    rc = cfg.resolve(s.dtype, exact=False, generators=int(min(float(k) ** m, 1e9)))
+    gens = int(min(float(k) ** m, 1e9))
+
+    def resolve(c):
+        return c.resolve(s.dtype, exact=False, generators=gens)
+
+    resolve(cfg)
     B = int(np.prod(batch_shape, dtype=np.int64))
     flat = (s.reshape(B, m, k, 6), mask.reshape(B, m, k))
 
-    def fn(a, b):
-        return _minkowski_batched(a, b, rc=rc)
+    def make_fn(rc):
+        return lambda a, b: _minkowski_batched(a, b, rc=rc)
 
-    out = driver.run_chunked(fn, flat, B, chunk_size=chunk_size,
-                             bytes_per_grasp=driver.state_bytes(rc, 4 * m) + m * k * 6 * 4,
-                             progress=progress)
+    out = _solve(make_fn, cfg, resolve, flat, B, chunk_size, progress, label_bytes=4 * m,
+                 extra_bytes=m * k * 6 * s.dtype.itemsize)
     return _reshape(out, batch_shape)

@@ -24,7 +24,7 @@ import numpy as np
 
 from gqjax import defaults
 from gqjax.distance import min_norm_point
-from gqjax.hull_growth import HullConfig, gap_tol, hull_growth
+from gqjax.hull_growth import HullSizes, HullTolerances, gap_tol, hull_growth_batched
 
 
 class Status(enum.IntFlag):
@@ -87,7 +87,9 @@ class Config:
         generators for polytopes, capped at 240; 160 for exact cones).
       distance_iters: distance-phase limit (default 64).
       capacity: facet-buffer size (default derived from ``max_iters``).
-      horizon: most new facets per insertion (default 96).
+      horizon: most new facets per insertion (default: a quarter of
+        ``capacity``, capped at 512).
+      visible: most facets one insertion may delete (default: ``horizon``).
     """
 
     tol: Optional[float] = None
@@ -95,17 +97,25 @@ class Config:
     distance_iters: Optional[int] = None
     capacity: Optional[int] = None
     horizon: Optional[int] = None
+    visible: Optional[int] = None
 
     def __post_init__(self):
         if self.tol is not None and not (np.isfinite(self.tol) and self.tol >= 0):
             raise ValueError(f"tol must be a finite number >= 0, got {self.tol!r}")
-        for name in ("max_iters", "distance_iters", "capacity", "horizon"):
+        for name in ("max_iters", "distance_iters", "capacity", "horizon", "visible"):
             v = getattr(self, name)
             if v is not None and (not isinstance(v, (int, np.integer)) or v < 1):
                 raise ValueError(f"{name} must be a positive int, got {v!r}")
         if self.max_iters is not None and self.max_iters > defaults.VERTEX_MAX - 8:
             raise ValueError(f"max_iters must be <= {defaults.VERTEX_MAX - 8} "
                              "(vertex indices are packed into 8 bits)")
+
+    def grown(self, rc: "ResolvedConfig", factor: int) -> "Config":
+        """A copy with ``factor`` times the buffers of ``rc`` (CAPACITY retry)."""
+        facets = rc.facets * factor
+        return dataclasses.replace(
+            self, capacity=facets, horizon=min(rc.horizon * factor, facets),
+            visible=min(rc.visible * factor, facets))
 
     def resolve(self, dtype, *, exact: bool, generators: int) -> "ResolvedConfig":
         """Fill defaults for a dtype and a wrench-set kind (static numbers)."""
@@ -118,10 +128,11 @@ class Config:
                 max(int(generators), 8), defaults.VERTEX_MAX - 16)
         dist_iters = self.distance_iters or defaults.MAX_DISTANCE_ITERS
         facets = self.capacity or defaults.facet_capacity(max_iters)
-        horizon = min(self.horizon or defaults.HORIZON_MAX, facets)
+        horizon = min(self.horizon or defaults.horizon_capacity(facets), facets)
+        visible = min(self.visible or horizon, facets)
         return ResolvedConfig(float(tol), int(max_iters), int(dist_iters), int(facets),
                               int(defaults.vertex_capacity(max_iters)), int(horizon),
-                              np.dtype(dtype).name)
+                              int(visible), np.dtype(dtype).name)
 
 
 class ResolvedConfig(NamedTuple):
@@ -131,75 +142,88 @@ class ResolvedConfig(NamedTuple):
     facets: int
     vertices: int
     horizon: int
+    visible: int
     dtype: str
+
+    def sizes(self) -> HullSizes:
+        return HullSizes(self.max_iters, self.facets, self.vertices, self.horizon, self.visible)
 
 
 class Solution(NamedTuple):
-    """Per-grasp solver output: the Quality fields plus the support set."""
+    """Solver output: the Quality fields plus the support set for gradients.
+
+    Attributes:
+      quality: :class:`Quality` (no gradient attached yet).
+      labels: pytree with leading axes (..., 7): labels of the points spanning
+        the optimum (nearest facet's vertices, or the distance corral).
+      weights: (..., 7) their convex weights.
+      task_scale: h_K at the optimal direction (1 for Ferrari-Canny).
+      diagnostics: dict of buffer high-water marks (peak facets/horizon/visible).
+    """
 
     quality: Quality
     labels: Any
     weights: jax.Array
     task_scale: jax.Array
+    diagnostics: Any
 
 
-def hull_config(rc: ResolvedConfig, scale) -> HullConfig:
+def tolerances(rc: ResolvedConfig, scale) -> HullTolerances:
     """Absolute tolerances for a grasp of wrench scale ``scale``."""
     dt = np.dtype(rc.dtype)
-    return HullConfig(
-        tol_rel=rc.tol,
+    return HullTolerances(
+        tol_rel=jnp.asarray(rc.tol, scale.dtype),
         tol_floor=defaults.Q_FLOOR * scale,
         round_tol=defaults.poly_rtol(dt) * scale,
         vis_tol=defaults.visible_rtol(dt) * scale,
         dup_tol=defaults.duplicate_rtol(dt) * scale,
         flat_tol=defaults.flat_rtol(dt) * scale,
-        max_iters=rc.max_iters,
-        facets=rc.facets,
-        vertices=rc.vertices,
-        horizon=rc.horizon,
     )
 
 
-def solve(oracle, rc: ResolvedConfig, task=None, require_inside: bool = False) -> Solution:
-    """Signed quality of one grasp's wrench space.
+def solve_batched(oracles, rc: ResolvedConfig, task=None) -> Solution:
+    """Signed quality of a batch of wrench spaces.
 
     Args:
-      oracle: support oracle of W (:mod:`gqjax.support`), inputs already
-        stop-gradiented by the caller.
-      rc: resolved configuration.
-      task: optional ``u -> (h_K(u), y_K(u))`` of a task set K; the quality is
-        then ``max{r : r K in W}`` (undefined, and flagged not force closure,
-        when the origin is outside W).
-      require_inside: unused hook for callers that skip the distance phase.
+      oracles: support oracles with a leading batch axis (inputs already
+        stop-gradiented by the caller).
+      rc: resolved configuration (static).
+      task: optional per-grasp ``u -> (h_K(u), y_K(u))`` of a task set K
+        shared by the batch; the quality is then ``max{r : r K in W}``
+        (undefined, and flagged not force closure, when the origin is
+        outside W).
     Returns:
-      A :class:`Solution`.
+      A batched :class:`Solution`.
     """
-    del require_inside
-    dtype = oracle.dtype
-    scale = oracle.scale()
-    cfg = hull_config(rc, scale)
+    tols = jax.vmap(lambda o: tolerances(rc, o.scale()))(oracles)
 
-    def gap(q):
-        return gap_tol(cfg, q)
+    def distance_one(o, t):
+        return min_norm_point(o, gap_tol=lambda q: gap_tol(t, q), zero_tol=t.round_tol,
+                              dup_tol=t.dup_tol, max_iters=rc.distance_iters)
 
-    dist = min_norm_point(oracle, gap_tol=gap, zero_tol=cfg.round_tol, dup_tol=cfg.dup_tol,
-                          max_iters=rc.distance_iters)
-    nx = jnp.sqrt(jnp.sum(dist.x ** 2))
-    d_lower = -nx
-    d_dir = jnp.where(nx > 0, -dist.x / jnp.where(nx > 0, nx, 1.0), dist.upper_dir)
-
+    dist = jax.vmap(distance_one)(oracles, tols)
     # Rows settled by the distance phase start their hull loop done.
-    hull = hull_growth(oracle, dist, cfg, task=task, skip=~dist.inside)
+    hull = hull_growth_batched(oracles, dist, tols, rc.sizes(), task=task, skip=~dist.inside)
+    return jax.vmap(lambda d, h, t: _assemble(d, h, t, task))(dist, hull, tols)
 
+
+def _distance_direction(dist):
+    nx = jnp.sqrt(jnp.sum(dist.x ** 2))
+    return nx, jnp.where(nx > 0, -dist.x / jnp.where(nx > 0, nx, 1.0), dist.upper_dir)
+
+
+def _assemble(dist, hull, tols, task) -> Solution:
+    dtype = dist.x.dtype
+    nx, d_dir = _distance_direction(dist)
+    d_lower = -nx
     inside = dist.inside
     fc_path = inside & hull.origin_inside
+    lower = jnp.where(fc_path, hull.lower, d_lower)
     if task is None:
-        lower = jnp.where(fc_path, hull.lower, d_lower)
         upper = jnp.where(inside, hull.upper, dist.upper)
     else:
         # max{r : r K in W} is undefined without force closure: report the
         # (negative) Ferrari-Canny distance bound instead, flagged.
-        lower = jnp.where(fc_path, hull.lower, d_lower)
         upper = jnp.where(fc_path, hull.upper, jnp.minimum(dist.upper, 0.0))
     upper = jnp.maximum(upper, lower)
     direction = jnp.where(fc_path, hull.direction, d_dir)
@@ -207,9 +231,9 @@ def solve(oracle, rc: ResolvedConfig, task=None, require_inside: bool = False) -
                                     hull.labels, dist.labels)
     weights = jnp.where(fc_path, hull.weights, dist.weights)
 
-    tol_abs = gap(lower)
+    tol_abs = gap_tol(tols, lower)
     converged = jnp.where(inside, hull.converged | (upper - lower <= tol_abs),
-                          dist.converged | dist.stalled)
+                          dist.converged | dist.stalled | (upper - lower <= tol_abs))
     nfc = lower <= 0
     degenerate = inside & (hull.degenerate | hull.flat)
     max_it = ~converged & ~hull.capacity & ~degenerate
@@ -226,7 +250,9 @@ def solve(oracle, rc: ResolvedConfig, task=None, require_inside: bool = False) -
         task_scale = jnp.where(fc_path & (hk > 0), hk, 1.0)
     q = Quality(value=lower, lower=lower, upper=upper, force_closure=lower > 0,
                 iterations=iterations.astype(jnp.int32), status=status, direction=direction)
-    return Solution(q, labels, weights, task_scale)
+    diag = {"peak_facets": hull.peak_facets, "peak_horizon": hull.peak_horizon,
+            "peak_visible": hull.peak_visible, "distance_iterations": dist.iterations}
+    return Solution(q, labels, weights, task_scale, diag)
 
 
 def invalid_quality(q: Quality, invalid) -> Quality:

@@ -115,6 +115,28 @@ def combine_contacts(h: jax.Array, coeffs: jax.Array, norm: str,
 # Oracles: what the engine calls
 # ---------------------------------------------------------------------------
 
+def _pytree(static=()):
+    """Register a NamedTuple-like class as a pytree with some static fields."""
+
+    def wrap(cls):
+        fields = cls._fields
+        dyn = tuple(f for f in fields if f not in static)
+
+        def flatten(obj):
+            return tuple(getattr(obj, f) for f in dyn), tuple(getattr(obj, f) for f in static)
+
+        def unflatten(aux, children):
+            kw = dict(zip(dyn, children))
+            kw.update(zip(static, aux))
+            return cls(**kw)
+
+        jax.tree_util.register_pytree_node(cls, flatten, unflatten)
+        return cls
+
+    return wrap
+
+
+@_pytree(static=("norm",))
 class ContactOracle(NamedTuple):
     """Support oracle of a contact-based wrench space (one grasp).
 
@@ -158,6 +180,7 @@ class ContactOracle(NamedTuple):
         """Wrench of a label, differentiable in the basis."""
         return wrench_lib.wrench_from_coefficients(label, self.basis)
 
+
     def optimal_point(self, labels, weights, u):
         """Differentiable optimal wrench ``x*`` from the final vertices.
 
@@ -182,6 +205,7 @@ class ContactOracle(NamedTuple):
         return self.point(agg)
 
 
+@_pytree()
 class PointSetOracle(NamedTuple):
     """Support oracle of ``conv(points)`` (one grasp).
 
@@ -219,6 +243,7 @@ class PointSetOracle(NamedTuple):
         return vecmat(weights, self.points[labels])
 
 
+@_pytree()
 class MinkowskiOracle(NamedTuple):
     """Support oracle of ``sum_i conv(sets[i])`` (one grasp).
 
