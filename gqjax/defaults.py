@@ -63,6 +63,16 @@ FACETS_MIN = 64
 HORIZON_FRACTION = 4
 HORIZON_MAX = 512
 HORIZON_MIN = 32
+# Hull growth runs the grasps that need it on parallel "lanes", refilled from
+# a queue every LANE_REFILL steps, so a chunk's cost follows the mean
+# iteration count instead of its slowest grasp.  A chunk of N grasps uses
+# N // LANE_DIVISOR lanes (at least LANES_MIN, at most LANES_MAX): enough
+# independent work to fill a GPU, few enough that each lane serves several
+# grasps.  Small batches (CPU tests) get one lane per grasp.
+LANE_DIVISOR = 8
+LANES_MIN = 256
+LANES_MAX = 1 << 15
+LANE_REFILL = 4
 # Retries of CAPACITY rows with larger buffers (concrete inputs only).
 CAPACITY_GROWTH = 4
 CAPACITY_RETRIES = 2
@@ -109,6 +119,13 @@ def facet_capacity(max_iters: int) -> int:
     return max(FACETS_MIN, 7 + FACETS_PER_ITER * int(max_iters))
 
 
+def lane_count(n: int) -> int:
+    """Hull-growth lanes for a chunk of ``n`` grasps."""
+    if n <= LANES_MIN:
+        return int(n)
+    return int(min(max(LANES_MIN, n // LANE_DIVISOR), LANES_MAX))
+
+
 def horizon_capacity(facets: int) -> int:
     """New-facet buffer size derived from the facet buffer."""
     return int(min(max(facets // HORIZON_FRACTION, HORIZON_MIN), HORIZON_MAX, facets))
@@ -118,3 +135,18 @@ def vertex_capacity(max_iters: int) -> int:
     """Vertex-buffer size: the 7 simplex vertices plus one per insertion."""
     return min(VERTEX_MAX, 8 + int(max_iters))
 
+
+
+# --- CPU reference and Qhull baselines (host code) ---------------------------
+# |Q| at or below REFERENCE_ZERO_ULPS_PER_DIM * d * eps * S counts as 0 (S =
+# the largest input norm), and the baselines' Wolfe solver stops at this
+# duality gap.  The same rule as the C++ reference (kernels/pqh.hpp,
+# kDistUlpsPerDim; tests/test_reference.py pins them equal) so that both
+# classify boundary grasps identically.
+REFERENCE_ZERO_ULPS_PER_DIM = 64.0
+# Wolfe's algorithm is finite; this cap (times n) only guards against
+# rounding-induced cycling.
+REFERENCE_WOLFE_ITERS_PER_POINT = 50
+# Largest explicit Minkowski sum the reference enumerates (k**m points):
+# beyond it the full hull is hours of CPU and memory-bound.
+MINKOWSKI_MAX_POINTS = 2 ** 18

@@ -89,14 +89,20 @@ def min_norm_point(oracle, *, gap_tol, zero_tol, dup_tol, max_iters: int) -> Dis
         return jnp.sqrt(dot(v, v))
 
     def minor_cycle(points, weights, active):
-        """Restore the corral invariant after a point was added."""
+        """Restore the corral invariant after a point was added.
+
+        Returns ``(w, act, x, ok)``; ``ok`` is False when rounding broke the
+        step (the augmented corral was affinely dependent, or the line
+        search emptied it), and the caller then keeps its previous state.
+        """
 
         def cond(c):
             return ~c[3] & (c[4] < CORRAL + 1)
 
         def body(c):
-            w, act, _, _, k = c
-            y, alpha, _ = linalg_small.affine_min_norm(points, act, tiny)
+            w, act, indep, _, k = c
+            y, alpha, independent = linalg_small.affine_min_norm(points, act, tiny)
+            indep = jnp.where(k == 0, independent, indep)
             interior = jnp.all(jnp.where(act, alpha > 0, True))
             # Line search from w towards alpha until the first weight hits 0.
             ratio = jnp.where(act & (alpha <= 0), w / jnp.where(act & (alpha <= 0), w - alpha, 1.0),
@@ -111,14 +117,15 @@ def min_norm_point(oracle, *, gap_tol, zero_tol, dup_tol, max_iters: int) -> Dis
             w_line = w_line / jnp.maximum(sum_last(w_line), jnp.finfo(w.dtype).tiny)
             w_new = jnp.where(interior, jnp.where(act, alpha, 0.0), w_line)
             act_new = jnp.where(interior, act, act_line)
-            return w_new, act_new, y, interior, k + 1
+            return w_new, act_new, indep, interior | ~jnp.any(act_new), k + 1
 
-        w, act, _, _, _ = jax.lax.while_loop(
-            cond, body, (weights, active, jnp.zeros((6,), points.dtype), jnp.bool_(False),
-                         jnp.int32(0)))
-        w = w / jnp.maximum(sum_last(w), jnp.finfo(w.dtype).tiny)
+        w, act, indep, _, _ = jax.lax.while_loop(
+            cond, body, (weights, active, jnp.bool_(True), jnp.bool_(False), jnp.int32(0)))
+        total = sum_last(jnp.where(act, w, 0.0))
+        ok = indep & jnp.any(act) & (total > 0) & jnp.all(jnp.where(act, w >= 0, True))
+        w = jnp.where(act, w, 0.0) / jnp.maximum(total, jnp.finfo(w.dtype).tiny)
         x = vecmat(w, points)
-        return w, act, x
+        return w, act, x, ok
 
     def cond(s: DistanceState):
         return ~(s.converged | s.inside | s.stalled) & (s.iterations < max_iters)
@@ -146,11 +153,11 @@ def min_norm_point(oracle, *, gap_tol, zero_tol, dup_tol, max_iters: int) -> Dis
         labels = jax.tree_util.tree_map(lambda a, v: a.at[slot].set(v), s.labels, lbl)
         active = s.active.at[slot].set(True)
         weights = s.weights.at[slot].set(0.0)
-        w, act, x = minor_cycle(points, weights, active)
+        w, act, x, step_ok = minor_cycle(points, weights, active)
         # Wolfe's |x| decreases strictly in exact arithmetic; when rounding
-        # stops it doing so, x is optimal to rounding and tied support points
-        # could otherwise make the corral cycle.
-        no_decrease = norm(x) >= nx
+        # stops it doing so (or breaks the step), x is optimal to rounding and
+        # tied support points could otherwise make the corral cycle.
+        no_decrease = (norm(x) >= nx) | ~step_ok
         stall = ~stop & no_decrease
         stop = stop | stall
 

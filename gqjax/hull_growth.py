@@ -211,9 +211,12 @@ def complete_simplex(oracle, dist, tols: HullTolerances, sizes: HullSizes, task:
         return (verts, labels, count + add.astype(jnp.int32), upper, upper_dir,
                 flat | (need & is_flat))
 
+    # The distance phase's bound is h_W(u0) for a unit u0; against a task set
+    # it bounds the ratio h_W / h_K, not h_W.
+    upper0 = _ratio(dist.upper, task(dist.upper_dir)[0])
     verts, labels, count, upper, upper_dir, flat = jax.lax.fori_loop(
         0, DIM, add_direction,
-        (verts, labels, count, dist.upper, dist.upper_dir, jnp.bool_(False)))
+        (verts, labels, count, upper0, dist.upper_dir, jnp.bool_(False)))
     return verts, labels, count, upper, upper_dir, flat
 
 
@@ -318,11 +321,18 @@ def step(state: HullState, oracle, tols: HullTolerances, sizes: HullSizes, task:
     # A support point that does not clear the visibility margin cannot be
     # inserted, so the facet is final to that margin.
     final_facet = (h - s.fo[f] <= tols.vis_tol) | duplicate
-    converged = (upper - lo <= gap_tol(tols, lo)) | final_facet
-    stop = converged | (s.iterations >= sizes.max_iters)
+    # A final facet certifies convergence only when the gap it leaves is at
+    # the margins' level; otherwise (the hull went wrong around repeated or
+    # coplanar points) growth stalls, and the open gap is reported as such.
+    gap = upper - lo
+    closed = gap <= gap_tol(tols, lo) + tols.vis_tol + tols.dup_tol
+    converged = (gap <= gap_tol(tols, lo)) | (final_facet & closed)
+    stalled = final_facet & ~closed
+    stop = converged | stalled | (s.iterations >= sizes.max_iters)
 
     # --- visible facets and the horizon -----------------------------------
-    visible = s.alive & (matvec(s.fn, p) - s.fo > tols.vis_tol)
+    above = matvec(s.fn, p) - s.fo
+    visible = s.alive & (above > tols.vis_tol)
     n_vis = jnp.sum(visible, dtype=jnp.int32)
     vis_list = _first_true(visible, VIS, F)
     vis_ok = jnp.arange(VIS) < n_vis
@@ -390,7 +400,7 @@ def step(state: HullState, oracle, tols: HullTolerances, sizes: HullSizes, task:
         done=done,
         converged=s.converged | (~s.done & converged),
         capacity=s.capacity | (failed & cap_hit),
-        degenerate=s.degenerate | (failed & ~cap_hit),
+        degenerate=s.degenerate | (failed & ~cap_hit) | (~s.done & stalled & ~converged),
         live=live,
         peak_facets=jnp.maximum(s.peak_facets, live),
         peak_horizon=jnp.maximum(s.peak_horizon, jnp.where(attempt, n_h, 0)),
@@ -422,32 +432,104 @@ def finalize(state: HullState, flat, bad, tols: HullTolerances, task: Callable) 
         peak_visible=state.peak_visible)
 
 
+def _take(tree, idx):
+    """Rows ``idx`` of a batched pytree (indices past the end clip to the last row)."""
+    return jax.tree_util.tree_map(lambda a: jnp.take(a, idx, axis=0, mode="clip"), tree)
+
+
+def _put(tree, idx, rows):
+    """Scatter ``rows`` into a batched pytree at ``idx`` (out-of-range dropped)."""
+    return jax.tree_util.tree_map(lambda a, r: a.at[idx].set(r, mode="drop"), tree, rows)
+
+
 def hull_growth_batched(oracles, dist, tols: HullTolerances, sizes: HullSizes,
-                        task: Callable | None = None, skip=None) -> HullResult:
+                        task: Callable | None = None, skip=None, *, lanes: int | None = None,
+                        refill_every: int = 4) -> HullResult:
     """Grow every grasp's inner polytope until its bounds meet.
 
+    Grasps that need hull growth (``~skip``) are queued and run on ``lanes``
+    parallel lanes.  Every ``refill_every`` steps, finished lanes are
+    harvested (their :class:`HullResult` written out) and refilled from the
+    queue, so the work follows the mean iteration count rather than the
+    slowest grasp of the batch, and the facet buffers exist only per lane.
+
     Args:
-      oracles: batched support oracles (pytree with leading batch axis).
+      oracles: batched support oracles (pytree with leading batch axis N).
       dist: batched :class:`gqjax.distance.DistanceState`.
       tols: batched :class:`HullTolerances`.
       sizes: static :class:`HullSizes`.
       task: per-grasp ``u -> (h_K(u), y_K(u))`` of the task set (shared by the
         batch), or None for the unit ball (Ferrari-Canny).
-      skip: (B,) bool rows settled elsewhere (they cost no iterations).
+      skip: (N,) bool rows settled elsewhere (never queued).
+      lanes: parallel lanes (static); default N.
+      refill_every: steps between harvests (static).
     Returns:
-      Batched :class:`HullResult`.
+      Batched :class:`HullResult` (skipped rows hold a not-converged result
+      with ``origin_inside=False``).
     """
     task = ball_task if task is None else task
+    N = dist.inside.shape[0]
     if skip is None:
-        skip = jnp.zeros(dist.inside.shape, bool)
-    state, flat, bad = jax.vmap(
-        lambda o, d, t, k: init_state(o, d, t, sizes, task, k))(oracles, dist, tols, skip)
+        skip = jnp.zeros((N,), bool)
+    L = int(min(lanes or N, N))
+    K = int(max(1, min(L, (L + 1) // 2)))     # lanes harvested/refilled per round
+    queue = _first_true(~skip, N, N)
+    n_queue = jnp.sum(~skip, dtype=jnp.int32)
 
-    def cond(st):
-        return ~jnp.all(st.done)
+    def init_lanes(g):
+        st, fl, bd = jax.vmap(lambda o, d, t, k: init_state(o, d, t, sizes, task, k))(
+            _take(oracles, g), _take(dist, g), _take(tols, g), g >= N)
+        return st, fl, bd
 
-    def body(st):
-        return jax.vmap(lambda x, o, t: step(x, o, t, sizes, task))(st, oracles, tols)
+    lane_g = queue[:L]
+    st, flat, bad = init_lanes(lane_g)
+    lane_orc, lane_tol = _take(oracles, lane_g), _take(tols, lane_g)
 
-    final = jax.lax.while_loop(cond, body, state)
-    return jax.vmap(lambda st, fl, bd, t: finalize(st, fl, bd, t, task))(final, flat, bad, tols)
+    # The result buffer starts as "skipped" rows: not inside, not converged.
+    template = jax.vmap(lambda s_, f_, b_, t_: finalize(s_, f_, b_, t_, task))(
+        _take(st, jnp.zeros((1,), jnp.int32)), flat[:1], jnp.ones((1,), bool), _take(lane_tol,
+                                                                                  jnp.zeros((1,), jnp.int32)))
+    results = jax.tree_util.tree_map(
+        lambda a: jnp.zeros((N,) + a.shape[1:], a.dtype), template)
+    results = results._replace(lower=jnp.full((N,), jnp.inf, results.lower.dtype),
+                               upper=jnp.full((N,), jnp.inf, results.upper.dtype))
+    head = jnp.minimum(jnp.int32(L), n_queue)
+
+    def advance(st, orc, tol):
+        def one(_, x):
+            return jax.vmap(lambda a, o, t: step(a, o, t, sizes, task))(x, orc, tol)
+        return jax.lax.fori_loop(0, refill_every, one, st)
+
+    def cond(c):
+        return jnp.any(c[3] < N)
+
+    def body(c):
+        st, orc, tol, lane_g, head, results, flat, bad = c
+        st = advance(st, orc, tol)
+        # Harvest up to K finished lanes.
+        finished = st.done & (lane_g < N)
+        ids = _first_true(finished, K, L)
+        fin = jax.vmap(lambda s_, f_, b_, t_: finalize(s_, f_, b_, t_, task))(
+            _take(st, ids), _take(flat, ids), _take(bad, ids), _take(tol, ids))
+        g_out = jnp.where(ids < L, jnp.take(lane_g, ids, mode="clip"), N)
+        results = _put(results, g_out, fin)
+        lane_g = lane_g.at[jnp.where(ids < L, ids, L)].set(N, mode="drop")
+        # Refill up to K idle lanes from the queue.
+        idle = _first_true(lane_g >= N, K, L)
+        t = jnp.arange(K, dtype=jnp.int32)
+        take = (idle < L) & (head + t < n_queue)
+        new_g = jnp.where(take, jnp.take(queue, head + t, mode="clip"), N)
+        new_st, new_fl, new_bd = init_lanes(new_g)
+        dst = jnp.where(take, idle, L)
+        st = _put(st, dst, new_st)
+        orc = _put(orc, dst, _take(oracles, new_g))
+        tol = _put(tol, dst, _take(tols, new_g))
+        flat = flat.at[dst].set(new_fl, mode="drop")
+        bad = bad.at[dst].set(new_bd, mode="drop")
+        lane_g = lane_g.at[dst].set(new_g, mode="drop")
+        head = head + jnp.sum(take, dtype=jnp.int32)
+        return st, orc, tol, lane_g, head, results, flat, bad
+
+    carry = (st, lane_orc, lane_tol, lane_g, head, results, flat, bad)
+    carry = jax.lax.while_loop(cond, body, carry)
+    return carry[5]

@@ -90,6 +90,8 @@ class Config:
       horizon: most new facets per insertion (default: a quarter of
         ``capacity``, capped at 512).
       visible: most facets one insertion may delete (default: ``horizon``).
+      lanes: parallel hull-growth lanes per chunk (default
+        :func:`gqjax.defaults.lane_count` of the chunk size).
     """
 
     tol: Optional[float] = None
@@ -98,11 +100,12 @@ class Config:
     capacity: Optional[int] = None
     horizon: Optional[int] = None
     visible: Optional[int] = None
+    lanes: Optional[int] = None
 
     def __post_init__(self):
         if self.tol is not None and not (np.isfinite(self.tol) and self.tol >= 0):
             raise ValueError(f"tol must be a finite number >= 0, got {self.tol!r}")
-        for name in ("max_iters", "distance_iters", "capacity", "horizon", "visible"):
+        for name in ("max_iters", "distance_iters", "capacity", "horizon", "visible", "lanes"):
             v = getattr(self, name)
             if v is not None and (not isinstance(v, (int, np.integer)) or v < 1):
                 raise ValueError(f"{name} must be a positive int, got {v!r}")
@@ -132,7 +135,7 @@ class Config:
         visible = min(self.visible or horizon, facets)
         return ResolvedConfig(float(tol), int(max_iters), int(dist_iters), int(facets),
                               int(defaults.vertex_capacity(max_iters)), int(horizon),
-                              int(visible), np.dtype(dtype).name)
+                              int(visible), np.dtype(dtype).name, self.lanes)
 
 
 class ResolvedConfig(NamedTuple):
@@ -144,6 +147,7 @@ class ResolvedConfig(NamedTuple):
     horizon: int
     visible: int
     dtype: str
+    lanes: Optional[int] = None
 
     def sizes(self) -> HullSizes:
         return HullSizes(self.max_iters, self.facets, self.vertices, self.horizon, self.visible)
@@ -203,7 +207,10 @@ def solve_batched(oracles, rc: ResolvedConfig, task=None) -> Solution:
 
     dist = jax.vmap(distance_one)(oracles, tols)
     # Rows settled by the distance phase start their hull loop done.
-    hull = hull_growth_batched(oracles, dist, tols, rc.sizes(), task=task, skip=~dist.inside)
+    n = dist.inside.shape[0]
+    hull = hull_growth_batched(oracles, dist, tols, rc.sizes(), task=task, skip=~dist.inside,
+                               lanes=rc.lanes or defaults.lane_count(n),
+                               refill_every=defaults.LANE_REFILL)
     return jax.vmap(lambda d, h, t: _assemble(d, h, t, task))(dist, hull, tols)
 
 

@@ -1,0 +1,72 @@
+"""Shared test utilities: seeded grasp samplers and reference comparisons."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import gqjax
+
+
+def sphere_grasps(rng, n, m, radius=1.0):
+    """(n, m, 3) points on a sphere and their inward normals."""
+    p = rng.normal(size=(n, m, 3))
+    p /= np.linalg.norm(p, axis=-1, keepdims=True)
+    return radius * p, -p
+
+
+def box_grasps(rng, n, m, extents=(0.2, 0.06, 0.04)):
+    """(n, m, 3) points on a box surface and inward normals."""
+    ext = np.asarray(extents, float) / 2
+    areas = np.repeat([ext[1] * ext[2], ext[0] * ext[2], ext[0] * ext[1]], 2)
+    face = rng.choice(6, size=(n, m), p=areas / areas.sum())
+    axis, sign = face // 2, np.where(face % 2 == 0, 1.0, -1.0)
+    pts = rng.uniform(-1, 1, size=(n, m, 3)) * ext
+    np.put_along_axis(pts, axis[..., None], (sign * ext[axis])[..., None], axis=-1)
+    nrm = np.zeros((n, m, 3))
+    np.put_along_axis(nrm, axis[..., None], -sign[..., None], axis=-1)
+    return pts, nrm
+
+
+def mesh_grasps(rng, mesh, n, m):
+    """(n, m, 3) surface samples of a trimesh mesh and inward face normals."""
+    import trimesh
+
+    seed = int(rng.integers(2**31))
+    pts, faces = trimesh.sample.sample_surface(mesh, n * m, seed=seed)
+    nrm = -np.asarray(mesh.face_normals)[faces]
+    return np.asarray(pts).reshape(n, m, 3), nrm.reshape(n, m, 3)
+
+
+def wrench_scale(points, normals, model):
+    """The engine's wrench scale S (largest axis-wrench norm, at least 1)."""
+    c = np.zeros(3) if model.center is None else np.asarray(model.center, float)
+    n = normals / np.linalg.norm(normals, axis=-1, keepdims=True)
+    tq = model.torque_scale * np.cross(points - c, n)
+    return np.maximum(np.sqrt(1.0 + np.sum(tq * tq, axis=-1)).max(axis=-1), 1.0)
+
+
+def point_scale(w, mask=None):
+    norms = np.linalg.norm(w, axis=-1)
+    if mask is not None:
+        norms = np.where(mask, norms, 0.0)
+    return norms.max(axis=-1)
+
+
+def rel_err(value, ref, scale, floor=1e-3):
+    """|value - ref| / max(|ref|, floor * scale): the project's accuracy measure."""
+    value, ref, scale = (np.asarray(x, np.float64) for x in (value, ref, scale))
+    return np.abs(value - ref) / np.maximum(np.abs(ref), floor * scale)
+
+
+def padded_wrench_sets(grasps, model_for):
+    """Stack per-grasp L1 wrench sets of different sizes into (n, N, 6) + mask."""
+    sets = []
+    for (p, nrm), model in zip(grasps, model_for):
+        sets.append(np.asarray(gqjax.contact_wrench_sets(p, nrm, model), np.float64).reshape(-1, 6))
+    nmax = max(len(s) for s in sets)
+    W = np.zeros((len(sets), nmax, 6))
+    mask = np.zeros((len(sets), nmax), bool)
+    for i, s in enumerate(sets):
+        W[i, :len(s)] = s
+        mask[i, :len(s)] = True
+    return W, mask, sets

@@ -1,0 +1,352 @@
+"""The batched engine against the C++ reference and scipy Qhull, plus bad input.
+
+Grasps of different sizes share one compiled program through masks (m up to
+6 contacts, n up to 192 wrenches), so thousands of seeded grasps cost a few
+compilations.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gqjax
+from gqjax import Status, reference
+
+from helpers import (box_grasps, padded_wrench_sets, point_scale, rel_err, sphere_grasps,
+                     wrench_scale)
+
+F64_TOL = 1e-9
+F32_TOL = 1e-4
+
+
+# Rim points of one contact are coplanar, so hull growth on a polytope can meet
+# a horizon ridge whose cone with the new point is degenerate; that row stops
+# with status DEGENERATE and an open but certified interval.  Measured on
+# these samples: about 1 row in 250.
+MAX_DEGENERATE_FRACTION = 0.01
+
+
+def _check_certified(q, ref, scale, tol):
+    """CONVERGED rows equal ``ref``; DEGENERATE rows bracket it; few are DEGENERATE."""
+    st = np.asarray(q.status)
+    conv = (st & Status.CONVERGED) != 0
+    deg = ~conv & ((st & Status.DEGENERATE) != 0)
+    assert np.all(conv | deg), np.unique(st[~(conv | deg)])
+    err = rel_err(q.value, ref, scale)
+    assert err[conv].max() <= tol, (err[conv].max(), int(np.argmax(np.where(conv, err, 0))))
+    # For polytopes both bounds are the exact value.
+    assert rel_err(q.upper, ref, scale)[conv].max() <= tol
+    slack = tol * np.maximum(np.abs(ref), 1e-3 * scale)
+    lo, up = np.asarray(q.lower), np.asarray(q.upper)
+    assert np.all(lo[deg] <= ref[deg] + slack[deg]) and np.all(ref[deg] <= up[deg] + slack[deg])
+    assert deg.mean() <= MAX_DEGENERATE_FRACTION, deg.mean()
+
+
+def _random_l1_sets(seed, count):
+    """Seeded L1 wrench sets with m = 2..6 contacts and k = 4..32 edges."""
+    rng = np.random.default_rng(seed)
+    grasps, models = [], []
+    for i in range(count):
+        m = int(rng.integers(2, 7))
+        k = int(rng.choice([4, 5, 8, 12, 16, 32]))
+        mu = float(rng.choice([0.2, 0.5, 1.0]))
+        if i % 2:
+            p, n = sphere_grasps(rng, 1, m)
+        else:
+            p, n = box_grasps(rng, 1, m)
+        grasps.append((p[0], n[0]))
+        models.append(gqjax.GraspModel(friction=mu, cone=k, torque_scale=1.0 / 0.11 if i % 2 == 0
+                                       else 1.0))
+    return padded_wrench_sets(grasps, models)
+
+
+@pytest.fixture(scope="module")
+def l1_sets():
+    W, mask, sets = _random_l1_sets(0, 1200)
+    refs = [reference.pqh_gws(s) for s in sets]
+    return W, mask, sets, refs
+
+
+def test_point_sets_match_cpp_reference_float64(l1_sets):
+    W, mask, sets, refs = l1_sets
+    q = gqjax.point_set_quality(W, mask=mask)
+    ref = np.array([r.value for r in refs])
+    _check_certified(q, ref, point_scale(W, mask), F64_TOL)
+    np.testing.assert_array_equal(np.asarray(q.force_closure), [r.force_closure for r in refs])
+    fc = np.asarray(q.force_closure)
+    assert 0.2 < fc.mean() < 0.9, "the sample must mix force-closure and not"
+
+
+def test_point_sets_match_scipy_qhull(l1_sets):
+    W, mask, sets, refs = l1_sets
+    q = gqjax.point_set_quality(W[:300], mask=mask[:300])
+    qh = np.array([reference.qhull_quality(s).value for s in sets[:300]])
+    err = rel_err(q.value, qh, point_scale(W[:300], mask[:300]))
+    assert err.max() <= F64_TOL
+
+
+def test_point_sets_float32(l1_sets):
+    W, mask, sets, refs = l1_sets
+    n = 400
+    W32, mask = W[:n].astype(np.float32), mask[:n]
+    q = gqjax.point_set_quality(W32, mask=mask)
+    assert q.value.dtype == jnp.float32
+    # Reference on the float32-rounded input, in float64.
+    ref = np.array([reference.pqh_gws(W32[i, mask[i]].astype(np.float64)).value
+                    for i in range(n)])
+    _check_certified(q, ref, point_scale(W[:n], mask), F32_TOL)
+
+
+def test_ferrari_canny_contacts_equal_point_sets():
+    """The contact path (support over rims) equals conv of the primitive wrenches."""
+    rng = np.random.default_rng(1)
+    p, n = box_grasps(rng, 64, 4)
+    model = gqjax.GraspModel(friction=0.5, cone=8, torque_scale=1 / 0.11)
+    q = gqjax.ferrari_canny(p, n, model)
+    sets = np.stack([np.asarray(gqjax.contact_wrench_sets(a, b, model)).reshape(-1, 6)
+                     for a, b in zip(p, n)])
+    ref = np.array([reference.pqh_gws(s).value for s in sets])
+    assert rel_err(q.value, ref, wrench_scale(p, n, model)).max() <= F64_TOL
+
+
+@pytest.mark.parametrize("norm", ["linf", "linf0"])
+def test_minkowski_norms_match_reference(norm):
+    rng = np.random.default_rng(2)
+    cases = []
+    for m in (2, 3, 4):
+        for k in (4, 5, 6):
+            p, n = sphere_grasps(rng, 6, m)
+            for a, b in zip(p, n):
+                cases.append((a, b, k))
+    model_of = lambda k: gqjax.GraspModel(friction=0.6, cone=k, norm=norm)  # noqa: E731
+    # Pad to 4 contacts x 7 generators (6 rim points + the zero of linf0).
+    S = np.zeros((len(cases), 4, 7, 6))
+    mask = np.zeros((len(cases), 4, 7), bool)
+    refs = []
+    for i, (a, b, k) in enumerate(cases):
+        w = np.asarray(gqjax.contact_wrench_sets(a, b, model_of(k)), np.float64)
+        if norm == "linf0":
+            w = np.concatenate([w, np.zeros((len(w), 1, 6))], axis=1)
+        S[i, :len(w), :w.shape[1]] = w
+        mask[i, :len(w), :w.shape[1]] = True
+        refs.append(reference.pqh_gws(reference.minkowski_points(w)).value)
+    q = gqjax.minkowski_quality(S, mask=mask)
+    scale = np.linalg.norm(S, axis=-1).max(axis=-1).sum(axis=-1)
+    assert rel_err(q.value, refs, scale).max() <= F64_TOL
+    # And the contact path gives the same for one k.
+    idx = [i for i, c in enumerate(cases) if c[2] == 5 and len(c[0]) == 3]
+    qc = gqjax.ferrari_canny(np.stack([cases[i][0] for i in idx]),
+                             np.stack([cases[i][1] for i in idx]), model_of(5))
+    assert rel_err(qc.value, np.asarray(refs)[idx], scale[idx]).max() <= F64_TOL
+
+
+@pytest.mark.parametrize("norm", ["l1", "linf", "linf0"])
+def test_exact_cone_pyramid_sandwich(norm):
+    """inscribed 64-pyramid <= lower <= exact <= upper <= circumscribed 64-pyramid."""
+    rng = np.random.default_rng(3)
+    p, n = sphere_grasps(rng, 48, 4)
+    mu, k = 0.5, 64
+    exact = gqjax.ferrari_canny(p, n, gqjax.GraspModel(friction=mu, cone="exact", norm=norm),
+                                tol=1e-7)
+    inner = gqjax.ferrari_canny(p, n, gqjax.GraspModel(friction=mu, cone=k, norm=norm))
+    outer = gqjax.ferrari_canny(p, n, gqjax.GraspModel(friction=mu / np.cos(np.pi / k), cone=k,
+                                                       norm=norm))
+    slack = 1e-9 * wrench_scale(p, n, gqjax.GraspModel(friction=mu))
+    ok = np.asarray(exact.status) & Status.CONVERGED
+    assert ok.mean() > 0.9
+    lo, up = np.asarray(exact.lower), np.asarray(exact.upper)
+    assert np.all(lo <= up + slack)
+    assert np.all((lo >= np.asarray(inner.value) - slack)[ok > 0])
+    assert np.all((up <= np.asarray(outer.value) + slack)[ok > 0])
+    # The sandwich is informative: most grasps' brackets are tight.
+    assert np.median(up - lo) <= 1e-6
+
+
+def test_bad_rows_do_not_change_the_others():
+    rng = np.random.default_rng(4)
+    p, n = sphere_grasps(rng, 16, 4)
+    model = gqjax.GraspModel(friction=0.5, cone=8)
+    good = gqjax.ferrari_canny(p, n, model)
+    bad_p, bad_n = p.copy(), n.copy()
+    bad_p[1, 2] = np.nan            # NaN point
+    bad_p[3, 0] = np.inf            # inf point
+    bad_n[5, 1] = 0.0               # zero normal
+    bad_p[7, 1], bad_n[7, 1] = bad_p[7, 0], bad_n[7, 0]      # coincident contacts
+    bad_p[9] = [[0, 0, 1], [0, 0, 0.5], [0, 0, -0.5], [0, 0, -1]]   # collinear
+    bad_n[9] = [[0, 0, -1], [0, 0, 1], [0, 0, -1], [0, 0, 1]]
+    q = gqjax.ferrari_canny(bad_p, bad_n, model)
+    for field in q:
+        assert not np.any(np.isnan(np.asarray(field)))
+    st = np.asarray(q.status)
+    for i in (1, 3, 5):
+        assert st[i] & Status.INVALID_INPUT
+        assert q.value[i] == -np.inf and not q.force_closure[i]
+    assert not st[7] & Status.INVALID_INPUT
+    assert st[9] & (Status.NOT_FORCE_CLOSURE | Status.DEGENERATE) and q.value[9] <= 0
+    untouched = [i for i in range(16) if i not in (1, 3, 5, 7, 9)]
+    for field in ("value", "lower", "upper", "status", "iterations", "direction"):
+        np.testing.assert_array_equal(np.asarray(getattr(q, field))[untouched],
+                                      np.asarray(getattr(good, field))[untouched])
+
+
+_ALONE = textwrap.dedent("""
+    import jax, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    import gqjax
+    rng = np.random.default_rng(5)
+    p = rng.normal(size=(24, 4, 3)); p /= np.linalg.norm(p, axis=-1, keepdims=True)
+    n = -p
+    p[3, 1] = np.nan
+    model = gqjax.GraspModel(friction=0.5, cone=8)
+    batch = gqjax.ferrari_canny(p, n, model)
+    for i in (0, 7, 19):
+        one = gqjax.ferrari_canny(p[i], n[i], model)
+        for f in ("value", "upper", "status", "direction"):
+            assert np.array_equal(np.asarray(getattr(batch, f))[i], np.asarray(getattr(one, f))), f
+    print("ok")
+""")
+
+
+def test_valid_rows_bit_identical_to_alone():
+    """Bit for bit, a row's result does not depend on its batch.
+
+    On CPU, LLVM contracts multiply-adds into FMA differently in vectorised
+    and scalar loops, so this holds with FMA off (a fresh process with
+    ``--xla_cpu_max_isa=SSE4_2``); the engine itself has no cross-row
+    coupling, which test_bad_rows_do_not_change_the_others shows with FMA on.
+    """
+    env = dict(os.environ, XLA_FLAGS="--xla_cpu_max_isa=SSE4_2", JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", _ALONE], env=env, capture_output=True,
+                         text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().endswith("ok")
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(points=np.zeros((4, 2))), "shape"),
+    (dict(normals=np.zeros((3, 3))), "match"),
+    (dict(model="l1"), "GraspModel"),
+    (dict(mask=np.ones((5,), bool)), "broadcast"),
+])
+def test_misuse_raises_before_tracing(bad, match):
+    args = dict(points=np.ones((4, 3)), normals=np.ones((4, 3)),
+                model=gqjax.GraspModel(friction=0.5, cone=8), mask=None)
+    args.update(bad)
+    with pytest.raises(ValueError, match=match):
+        gqjax.ferrari_canny(args["points"], args["normals"], args["model"], mask=args["mask"])
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(friction=0.0), "friction"),
+    (dict(friction=-1.0), "friction"),
+    (dict(norm="l2"), "norm"),
+    (dict(cone=2), "k >= 3"),
+    (dict(cone="round"), "cone"),
+    (dict(torque_scale="bogus"), "torque_scale"),
+])
+def test_model_validation(kw, match):
+    with pytest.raises(ValueError, match=match):
+        gqjax.GraspModel(**kw)
+
+
+def test_radius_preset_needs_a_mesh():
+    model = gqjax.GraspModel(friction=0.5, torque_scale="radius")
+    with pytest.raises(ValueError, match="for_mesh"):
+        gqjax.ferrari_canny(np.ones((3, 3)), np.ones((3, 3)), model)
+
+
+def test_mask_equals_dropping_contacts():
+    rng = np.random.default_rng(6)
+    p, n = sphere_grasps(rng, 20, 5)
+    model = gqjax.GraspModel(friction=0.7, cone=6)
+    mask = np.ones((20, 5), bool)
+    mask[:, 4] = False
+    q_mask = gqjax.ferrari_canny(p, n, model, mask=mask)
+    q_drop = gqjax.ferrari_canny(p[:, :4], n[:, :4], model)
+    scale = wrench_scale(p, n, model)
+    assert rel_err(q_mask.value, q_drop.value, scale).max() <= F64_TOL
+
+
+def test_chunking_and_progress_match_one_call():
+    rng = np.random.default_rng(7)
+    p, n = sphere_grasps(rng, 40, 4)
+    model = gqjax.GraspModel(friction=0.5, cone=8)
+    seen = []
+    q_chunk = gqjax.ferrari_canny(p, n, model, chunk_size=16,
+                                  progress=lambda done, total: seen.append((done, total)))
+    q_one = gqjax.ferrari_canny(p, n, model)
+    assert seen == [(16, 40), (32, 40), (40, 40)]
+    assert rel_err(q_chunk.value, q_one.value, wrench_scale(p, n, model)).max() <= F64_TOL
+    assert q_chunk.value.shape == (40,)
+
+
+def test_batch_shapes_are_preserved():
+    rng = np.random.default_rng(8)
+    p, n = sphere_grasps(rng, 12, 3)
+    model = gqjax.GraspModel(friction=0.8, cone=8)
+    q = gqjax.ferrari_canny(p.reshape(3, 4, 3, 3), n.reshape(3, 4, 3, 3), model)
+    assert q.value.shape == (3, 4) and q.direction.shape == (3, 4, 6)
+    flat = gqjax.ferrari_canny(p, n, model)
+    np.testing.assert_allclose(np.asarray(q.value).ravel(), np.asarray(flat.value), atol=1e-12)
+    single = gqjax.ferrari_canny(p[0], n[0], model)
+    assert single.value.shape == ()
+
+
+def test_capacity_overflow_keeps_valid_bounds_and_retry_recovers():
+    rng = np.random.default_rng(9)
+    p, n = sphere_grasps(rng, 24, 4)
+    model = gqjax.GraspModel(friction=0.5, cone=16)
+    tiny = gqjax.Config(capacity=24, horizon=12)
+    ref = gqjax.ferrari_canny(p, n, model)
+    # Under jit there is no retry: overflowing rows say so and keep valid bounds.
+    traced = jax.jit(lambda a, b: gqjax.ferrari_canny(a, b, model, config=tiny))(p, n)
+    st = np.asarray(traced.status)
+    hit = (st & Status.CAPACITY) > 0
+    assert hit.any()
+    slack = 1e-9
+    assert np.all(np.asarray(traced.lower)[hit] <= np.asarray(ref.value)[hit] + slack)
+    assert np.all(np.asarray(traced.upper)[hit] >= np.asarray(ref.value)[hit] - slack)
+    # On concrete arrays the driver re-solves them with larger buffers.
+    retried = gqjax.ferrari_canny(p, n, model, config=tiny)
+    assert not np.any(np.asarray(retried.status) & Status.CAPACITY)
+    assert rel_err(retried.value, ref.value, wrench_scale(p, n, model)).max() <= F64_TOL
+
+
+def _fd(f, x, d, eps=1e-6):
+    return (f(x + eps * d) - f(x - eps * d)) / (2 * eps)
+
+
+@pytest.mark.parametrize("cone, norm", [(8, "l1"), (8, "linf"), ("exact", "l1")])
+def test_gradients_match_finite_differences(cone, norm):
+    rng = np.random.default_rng(10)
+    model = gqjax.GraspModel(friction=0.5, cone=cone, norm=norm)
+    tol = 1e-11 if cone == "exact" else None
+    checked = 0
+    for _ in range(6):
+        p, n = sphere_grasps(rng, 1, 4)
+        p, n = jnp.asarray(p[0]), jnp.asarray(n[0])
+
+        def value(pp, nn, mu):
+            return gqjax.ferrari_canny(pp, nn, model.replace(friction=mu), tol=tol).value
+
+        q = gqjax.ferrari_canny(p, n, model, tol=tol)
+        if not (int(q.status) & Status.CONVERGED):
+            continue
+        gp, gn, gm = jax.grad(value, argnums=(0, 1, 2))(p, n, 0.5)
+        dp, dn = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
+        np.testing.assert_allclose(jnp.sum(gp * dp), _fd(lambda x: value(x, n, 0.5), p, dp),
+                                   rtol=2e-3, atol=1e-6)
+        np.testing.assert_allclose(jnp.sum(gn * dn), _fd(lambda x: value(p, x, 0.5), n, dn),
+                                   rtol=2e-3, atol=1e-6)
+        np.testing.assert_allclose(gm, _fd(lambda x: value(p, n, x), 0.5, 1.0),
+                                   rtol=2e-3, atol=1e-6)
+        checked += 1
+    assert checked >= 4
