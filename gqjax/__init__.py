@@ -11,9 +11,17 @@ from gqjax.model import GraspModel, tangent_frame
 from gqjax.quality import Config, Quality, Status
 from gqjax.wrench import contact_wrench_sets
 from gqjax.metrics import ferrari_canny, minkowski_quality, point_set_quality
+from gqjax.object_wrench_space import ellipsoid_task_quality, object_wrench_space, ows_quality
+from gqjax.robust import robust_quality
+from gqjax import classic
 
 __all__ = [
     "__version__",
+    "classic",
+    "ellipsoid_task_quality",
+    "object_wrench_space",
+    "ows_quality",
+    "robust_quality",
     "Config",
     "GraspModel",
     "Quality",
