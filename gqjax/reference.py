@@ -39,9 +39,11 @@ from gqjax import _reference_ext as _ext
 from gqjax.qhull_baseline import (MinNormPoint, QhullResult, check_point_array,
                                   qhull_quality)
 from gqjax import defaults
+from gqjax.continuous_boundary import continuous_boundary_q  # seed 002 baseline (numpy/scipy)
 from gqjax.quality import Status
 
 __all__ = [
+    "continuous_boundary_q",
     "DIST_TOL_ULPS_PER_DIM",
     "MAX_DIM",
     "MINKOWSKI_MAX_POINTS",
