@@ -48,10 +48,14 @@ def device_budget_bytes() -> int:
 
 
 def default_chunk(bytes_per_grasp: int) -> int:
-    """Largest power-of-two chunk whose working set fits the budget."""
+    """Largest power-of-two chunk per device whose working set fits the
+    budget, times the number of devices the batch is spread over
+    (:mod:`gqjax.sharding`)."""
+    from gqjax import sharding
+
     n = max(1, device_budget_bytes() // max(int(bytes_per_grasp), 1))
     n = 1 << int(math.floor(math.log2(n)))
-    return int(min(max(n, MIN_CHUNK), MAX_CHUNK))
+    return int(min(max(n, MIN_CHUNK), MAX_CHUNK)) * len(sharding.devices())
 
 
 def bucket(n: int) -> int:

@@ -24,6 +24,7 @@ import numpy as np
 
 from gqjax import defaults
 from gqjax.distance import min_norm_point
+from gqjax import sharding
 from gqjax.hull_growth import HullSizes, HullTolerances, gap_tol, hull_growth_batched
 
 
@@ -199,6 +200,11 @@ def solve_batched(oracles, rc: ResolvedConfig, task=None) -> Solution:
     Returns:
       A batched :class:`Solution`.
     """
+    return sharding.shard_batch(lambda o: _solve_local(o, rc, task), oracles)
+
+
+def _solve_local(oracles, rc: ResolvedConfig, task) -> Solution:
+    """:func:`solve_batched` on one device."""
     tols = jax.vmap(lambda o: tolerances(rc, o.scale()))(oracles)
 
     def distance_one(o, t):
