@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# The GPU benchmark runs, in stages that each fit one 10-minute device call.
+#   bash benchmarks/gpu_suite.sh A   # engine (issue 3 targets) + OWS (issue 4)
+#   bash benchmarks/gpu_suite.sh B   # planner (issue 5) + MJX validation (issue 6)
+#   bash benchmarks/gpu_suite.sh C   # remaining engine workloads, seed 002, common grasp (issue 7)
+# Wheels for what the device image lacks (mujoco, mjx, trimesh, ...) are
+# carried in .whl/ and installed with --target; results go to $OUT and
+# benchmarks/results/.
+set -uo pipefail
+STAGE="${1:-A}"
+R="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+OUT="${OUT:-$R/benchmarks/results}"
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+if [ -d "$R/.whl" ] && ls "$R"/.whl/*.whl >/dev/null 2>&1; then
+  pip install -q --no-deps --target /tmp/gqjax_wheels "$R"/.whl/*.whl > "$OUT/wheels.log" 2>&1 \
+    && echo "wheels installed" || { echo "wheel install failed"; tail -3 "$OUT/wheels.log"; }
+  export PYTHONPATH="/tmp/gqjax_wheels${PYTHONPATH:+:$PYTHONPATH}"
+fi
+if pip install --no-build-isolation --no-deps -q "$R" > "$OUT/pip.log" 2>&1; then
+  echo "gqjax installed"
+else
+  echo "gqjax build failed; using the source tree"; tail -5 "$OUT/pip.log"
+  export PYTHONPATH="$R:$PYTHONPATH"
+fi
+# The shared meshes (../shared beside the checkout) travel in .gl/meshes.
+if [ -d "$R/.gl/meshes" ] && [ ! -d "$R/../shared/meshes" ]; then
+  mkdir -p "$R/../shared" && cp -r "$R/.gl/meshes" "$R/../shared/meshes" && echo "meshes placed"
+fi
+cd /tmp
+export PYTHONUNBUFFERED=1
+run() {  # name timeout command...
+  local name="$1" t="$2"; shift 2
+  local t0=$(date +%s)
+  timeout "$t" "$@" > "$OUT/$name.log" 2>&1
+  local rc=$?
+  echo "== $name rc=$rc $(( $(date +%s) - t0 )) s"
+  tail -18 "$OUT/$name.log"
+}
+case "$STAGE" in
+  A)
+    run engine 330 python3 "$R/benchmarks/bench_engine.py" --only l1_m4_k8 exact_l1_m4 exact_linf_m5 \
+        --batch 65536 --repeats 3 --pool 16 --name engine
+    run ows 200 python3 "$R/benchmarks/bench_ows.py"
+    ;;
+  B)
+    run planner 230 python3 "$R/benchmarks/bench_planner.py" --no-contacts
+    run validate 230 python3 "$R/benchmarks/bench_validate.py"
+    ;;
+  C)
+    run engine_more 240 python3 "$R/benchmarks/bench_engine.py" --only l1_m4_k32 exact_linf_m3 exact_linf_m4 \
+        --batch 65536 --repeats 2 --pool 16 --name engine_more
+    run continuous_boundary 150 python3 "$R/benchmarks/bench_continuous_boundary.py" --skip-linf0
+    run common_grasp 180 python3 "$R/benchmarks/bench_common_grasp.py"
+    ;;
+esac
