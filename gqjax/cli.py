@@ -499,16 +499,34 @@ def cmd_validate(args) -> int:
 
 
 def cmd_common_grasp(args) -> int:
-    try:
-        from gqjax.common_grasp import search
-    except ImportError as exc:
-        raise CLIError(f"common-grasp search unavailable: {exc}", EXIT_MISSING) from None
+    from gqjax.common_grasp import search
+
+    cfg = load_config(args.config or "seed003")
+    if len(args.meshes) < 2:
+        raise CLIError("common-grasp needs at least two meshes")
     meshes = [read_mesh(m)[0] for m in args.meshes]
-    res = search(meshes, n_contacts=args.contacts) if args.contacts else search(meshes)
-    best = getattr(res, "best", None)
-    print(f"common-grasp search over {len(meshes)} objects done")
-    if best is not None:
-        print(best)
+    names = [str(m) for m in args.meshes]
+    settings = model_settings(cfg, args)
+    from gqjax import GraspModel
+
+    try:
+        model = GraspModel(friction=float(settings["friction"]), cone=settings["cone"],
+                           norm=settings["norm"], torque_scale=settings["torque_scale"])
+    except ValueError as exc:
+        raise CLIError(str(exc)) from exc
+    t0 = time.perf_counter()
+    res = search(meshes, args.fingers, model, vertices=args.vertices, q_min=args.q_min,
+                 seed=args.seed)
+    dt = time.perf_counter() - t0
+    rows = []
+    for i, r in enumerate(np.asarray(res.cover)):
+        members = [names[j] for j in np.flatnonzero(np.asarray(res.members)[r])]
+        rows.append((i, int(r), float(np.asarray(res.entry_quality)[r]), ", ".join(members)))
+    print(f"common {args.fingers}-finger grasps of {len(meshes)} objects "
+          f"({len(np.asarray(res.entry_quality))} registry rows, {dt:.1f} s):")
+    print_table(rows, ["cover", "row", "weakest Q", "objects"])
+    if res.uncovered:
+        print("no common grasp covers: " + ", ".join(str(u) for u in res.uncovered))
     return EXIT_OK
 
 
@@ -558,7 +576,7 @@ EXAMPLES = {
              "  gqjax plan cylinder --hand contacts --contacts 4"),
     "ows": "gqjax ows mug.obj --grasps grasps.npz --out ows_scored.npz",
     "validate": "gqjax validate mug.obj scored.npz --out validated.npz",
-    "common-grasp": "gqjax common-grasp a.stl b.stl c.stl",
+    "common-grasp": "gqjax common-grasp a.stl b.stl c.stl\n  gqjax common-grasp can.stl bottle.stl --vertices 200",
     "bench": "gqjax bench\n  gqjax bench --suite engine --batch 65536",
     "render": "gqjax render mug.obj scored.npz --index 0 --out grasp.png",
 }
@@ -653,7 +671,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("common-grasp", cmd_common_grasp,
             "search grasps common to several objects (seed 003, 3D-OCOG)")
     p.add_argument("meshes", nargs="+")
-    p.add_argument("--contacts", type=int, default=None)
+    p.add_argument("--fingers", type=int, default=3, help="fingers n >= 3")
+    p.add_argument("--vertices", type=int, default=450, help="candidate contacts per object")
+    p.add_argument("--q-min", dest="q_min", type=float, default=0.1, help="least quality kept")
+    p.add_argument("--seed", type=int, default=0)
+    _model_flags(p)
 
     p = add("bench", cmd_bench, "engine throughput on this machine")
     p.add_argument("--suite", default="quick")
