@@ -157,7 +157,7 @@ def read_mesh(spec: Optional[str], default: str = "cylinder"):
 
     name = spec or default
     if name in BUILTIN_OBJECTS and not Path(name).exists():
-        return builtin_object(name), f"builtin:{name}"
+        return _warn_open(builtin_object(name), name), f"builtin:{name}"
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # trimesh chatter about textures/materials
@@ -169,10 +169,14 @@ def read_mesh(spec: Optional[str], default: str = "cylinder"):
         raise CLIError(f"{name}: cannot read mesh ({type(exc).__name__}: "
                        f"{str(exc).splitlines()[0] if str(exc) else 'unreadable'})",
                        EXIT_INPUT) from None
+    return _warn_open(mesh, name), str(name)
+
+
+def _warn_open(mesh, name):
     if not mesh.is_watertight:
         print(f"warning: {name} is not watertight; the centre of mass falls back to the "
               "vertex centroid", file=sys.stderr)
-    return mesh, str(name)
+    return mesh
 
 
 def read_grasps(path: str):

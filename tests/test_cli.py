@@ -124,3 +124,36 @@ def test_demo_end_to_end(tmp_path, capsys):
         assert (out / name).stat().st_size > 5000, name
     g = load_grasps(out / "grasps.npz")
     assert g.points.shape == (8, 3, 3) and "value" in g.results
+
+
+@pytest.mark.parametrize("ext", ["obj", "stl", "ply", "glb", "off"])
+def test_mesh_formats_load(tmp_path, ext):
+    from gqjax.surface import builtin_object
+
+    box = builtin_object("box")
+    path = tmp_path / f"box.{ext}"
+    box.export(path)
+    mesh, name = cli.read_mesh(str(path))
+    assert name == str(path)
+    np.testing.assert_allclose(mesh.bounds, box.bounds, atol=1e-6)
+    assert mesh.is_watertight
+
+
+def test_textured_obj_and_open_mesh_warning(tmp_path, capsys):
+    import trimesh
+    from PIL import Image
+
+    from gqjax.surface import builtin_object
+
+    box = builtin_object("box")
+    uv = np.random.default_rng(0).random((len(box.vertices), 2))
+    img = Image.fromarray((np.random.default_rng(1).random((8, 8, 3)) * 255).astype(np.uint8))
+    box.visual = trimesh.visual.TextureVisuals(uv=uv, image=img)
+    path = tmp_path / "textured.obj"
+    box.export(path)
+    assert any(p.suffix == ".mtl" for p in tmp_path.iterdir())   # material names a texture
+    mesh, _ = cli.read_mesh(str(path))
+    np.testing.assert_allclose(mesh.bounds, box.bounds, atol=1e-6)
+    open_mesh, _ = cli.read_mesh("open_cylinder")
+    assert not open_mesh.is_watertight
+    assert "not watertight" in capsys.readouterr().err

@@ -79,8 +79,14 @@ def test_point_sets_match_cpp_reference_float64(l1_sets):
     W, mask, sets, refs = l1_sets
     q = gqjax.point_set_quality(W, mask=mask)
     ref = np.array([r.value for r in refs])
-    _check_certified(q, ref, point_scale(W, mask), F64_TOL)
-    np.testing.assert_array_equal(np.asarray(q.force_closure), [r.force_closure for r in refs])
+    scale = point_scale(W, mask)
+    _check_certified(q, ref, scale, F64_TOL)
+    # Force closure agrees on converged rows except at the boundary, where |Q|
+    # is below the accuracy itself and either answer is within tolerance
+    # (a DEGENERATE row's force_closure is its certified lower > 0).
+    boundary = (np.abs(ref) <= F64_TOL * 1e-3 * scale) | ((np.asarray(q.status) & 1) == 0)
+    fc_ref = np.array([r.force_closure for r in refs])
+    np.testing.assert_array_equal(np.asarray(q.force_closure)[~boundary], fc_ref[~boundary])
     fc = np.asarray(q.force_closure)
     assert 0.2 < fc.mean() < 0.9, "the sample must mix force-closure and not"
 

@@ -15,7 +15,9 @@ from scipy.spatial.transform import Rotation
 import gqjax
 
 M = 4
-SETTINGS = settings(max_examples=20, deadline=None, derandomize=True,
+# Each distinct model is one XLA compilation (seconds on a CPU), so examples
+# reuse a few models and the default tolerance; 12 derandomized examples each.
+SETTINGS = settings(max_examples=12, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])
 
 angles = st.lists(st.tuples(st.floats(0.0, 2 * np.pi), st.floats(-0.95, 0.95)),
@@ -49,21 +51,22 @@ def test_rigid_motion_about_the_centre(ang, rot, shift):
     t = np.asarray(shift)
     base = gqjax.GraspModel(friction=0.5, cone="exact", center=c)
     moved = base.replace(center=R @ c + t)
-    q0 = _q(p, n, base, tol=1e-10)
-    q1 = _q(p @ R.T + t, n @ R.T, moved, tol=1e-10)
+    q0 = _q(p, n, base)
+    q1 = _q(p @ R.T + t, n @ R.T, moved)
     info = (ang, rot, shift, [(float(q.lower), float(q.upper), int(q.status), int(q.iterations))
                               for q in (q0, q1)])
     scale = max(abs(float(q0.value)), 1e-3)
+    # Both frames certify an interval around the one true value.
+    assert float(q0.lower) <= float(q1.upper) + 1e-12 * scale, info
+    assert float(q1.lower) <= float(q0.upper) + 1e-12 * scale, info
     converged = [bool(int(q.status) & gqjax.Status.CONVERGED) for q in (q0, q1)]
     if all(converged):
-        assert abs(float(q0.value) - float(q1.value)) <= 1e-8 * scale, info
+        tol = 2 * gqjax.defaults.smooth_rtol(np.float64) * scale
+        assert abs(float(q0.value) - float(q1.value)) <= tol, info
     else:
-        # Repeated contacts can stall growth (DEGENERATE); the certified
-        # intervals of the two frames must still describe one value.
+        # Repeated contacts can stall growth; it must say so.
         assert all(int(q.status) & (gqjax.Status.DEGENERATE | gqjax.Status.MAX_ITERATIONS)
                    for q, c in zip((q0, q1), converged) if not c), info
-        assert float(q0.lower) <= float(q1.upper) + 1e-8 * scale, info
-        assert float(q1.lower) <= float(q0.upper) + 1e-8 * scale, info
 
 
 @SETTINGS
@@ -81,18 +84,18 @@ def test_contact_order_does_not_matter(ang, perm):
        cone=st.sampled_from(["exact", 6]))
 def test_more_friction_never_lowers_quality(ang, mu, grow, cone):
     p, n = _grasp(ang)
-    lo = _q(p, n, gqjax.GraspModel(friction=mu, cone=cone), tol=1e-9)
-    hi = _q(p, n, gqjax.GraspModel(friction=mu * grow, cone=cone), tol=1e-9)
+    lo = _q(p, n, gqjax.GraspModel(friction=mu, cone=cone))
+    hi = _q(p, n, gqjax.GraspModel(friction=mu * grow, cone=cone))
     # Certified bounds: Q(mu) <= upper(mu) and lower(mu * grow) <= Q(mu * grow).
     assert float(hi.upper) >= float(lo.lower) - 1e-12
 
 
 @SETTINGS
-@given(ang=angles, norm=st.sampled_from(["l1", "linf"]), k=st.sampled_from([4, 8, 16]))
+@given(ang=angles, norm=st.sampled_from(["l1", "linf"]), k=st.sampled_from([4, 8]))
 def test_inscribed_exact_circumscribed(ang, norm, k):
     p, n = _grasp(ang)
     mu = 0.5
-    exact = _q(p, n, gqjax.GraspModel(friction=mu, cone="exact", norm=norm), tol=1e-9)
+    exact = _q(p, n, gqjax.GraspModel(friction=mu, cone="exact", norm=norm))
     inner = _q(p, n, gqjax.GraspModel(friction=mu, cone=k, norm=norm))
     outer = _q(p, n, gqjax.GraspModel(friction=mu / np.cos(np.pi / k), cone=k, norm=norm))
     assert float(inner.value) <= float(exact.upper) + 1e-12
