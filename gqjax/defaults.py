@@ -45,6 +45,13 @@ _FLAT_ULPS = 256.0
 # hull-growth loop then stops instead of inserting a duplicate.
 _DUPLICATE_ULPS = 16.0
 
+# Gradients of exact cones use each touching disk's exact maximiser at u*
+# (Danskin); a disk whose tangential projection on u* is below this fraction
+# of its whole projection faces u* and is maximal everywhere, so its
+# maximiser is arbitrary and the hull vertices' averaged coefficients are
+# used instead.
+EXACT_MAXIMISER_RTOL = 1e-6
+
 # Iteration limits.  A polytope with n generators needs at most n insertions,
 # so its default is derived from n; smooth sets use this fixed budget.
 MAX_ITERS_SMOOTH = 160

@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 
 from gqjax import wrench as wrench_lib
+from gqjax import defaults
 from gqjax.linalg_small import dot, matvec, sum_last, vecmat
 
 
@@ -199,9 +200,15 @@ class ContactOracle(NamedTuple):
             # normal force.  The averaged rim points of nearby directions lie
             # slightly inside the cone; the exact maximiser gives the exact
             # Danskin gradient sum_i kappa_i dh_i(u*).
+            # A disk facing u* (tangential projection ~ 0) is maximal
+            # everywhere: its maximiser is arbitrary, and the vertices' own
+            # averaged coefficients are the right combination there.
             beta = matvec(self.basis, u)
             _, c = jax.vmap(support_exact_cone)(beta)
-            agg = agg[:, :1] * c
+            tangential = jnp.sqrt(jnp.sum(beta[:, 1:] ** 2, axis=-1))
+            unique = tangential > defaults.EXACT_MAXIMISER_RTOL * jnp.sqrt(
+                jnp.sum(beta ** 2, axis=-1))
+            agg = jnp.where(unique[:, None], agg[:, :1] * c, agg)
         return self.point(agg)
 
 

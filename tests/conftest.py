@@ -21,3 +21,14 @@ def shared_dir():
     if not SHARED.is_dir():
         pytest.skip("../shared is absent (fresh clone)")
     return SHARED
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _free_compiled_programs():
+    """Drop compiled programs after each test module.
+
+    Modules compile their own solver variants; keeping every one alive made
+    a worker grow past 5 GB on the 2-core CI box.
+    """
+    yield
+    jax.clear_caches()

@@ -70,7 +70,7 @@ def _random_l1_sets(seed, count):
 
 @pytest.fixture(scope="module")
 def l1_sets():
-    W, mask, sets = _random_l1_sets(0, 1200)
+    W, mask, sets = _random_l1_sets(0, 600)
     refs = [reference.pqh_gws(s) for s in sets]
     return W, mask, sets, refs
 

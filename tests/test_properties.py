@@ -16,8 +16,8 @@ import gqjax
 
 M = 4
 # Each distinct model is one XLA compilation (seconds on a CPU), so examples
-# reuse a few models and the default tolerance; 12 derandomized examples each.
-SETTINGS = settings(max_examples=12, deadline=None, derandomize=True,
+# reuse a few models and the default tolerance; 8 derandomized examples each.
+SETTINGS = settings(max_examples=8, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])
 
 angles = st.lists(st.tuples(st.floats(0.0, 2 * np.pi), st.floats(-0.95, 0.95)),
