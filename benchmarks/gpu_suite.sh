@@ -42,6 +42,10 @@ case "$STAGE" in
         --batch 65536 --repeats 3 --pool 16 --name engine
     run ows 200 python3 "$R/benchmarks/bench_ows.py"
     ;;
+  E)  # engine targets only (short lease)
+    run engine 360 python3 "$R/benchmarks/bench_engine.py" --only l1_m4_k8 exact_l1_m4 exact_linf_m5 \
+        --batch 65536 --repeats 3 --pool 16 --name engine
+    ;;
   B)
     run planner 230 python3 "$R/benchmarks/bench_planner.py" --no-contacts
     run validate 230 python3 "$R/benchmarks/bench_validate.py"

@@ -19,7 +19,11 @@ import trimesh
 from scipy.spatial import ConvexHull
 
 import gqjax
-from gqjax import object_wrench_space as ows_mod
+import importlib
+
+# gqjax.object_wrench_space is also the name of the contract function, which
+# the package re-exports; the module itself comes from importlib.
+ows_mod = importlib.import_module("gqjax.object_wrench_space")
 from gqjax.object_wrench_space import (borst_ellipsoid, ellipsoid_task_quality,
                                        object_wrench_space, object_wrench_space_points,
                                        ows_quality)
