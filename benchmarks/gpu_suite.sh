@@ -2,6 +2,7 @@
 # The GPU benchmark runs, in stages that each fit one 10-minute device call.
 #   bash benchmarks/gpu_suite.sh A   # engine (issue 3 targets) + OWS (issue 4)
 #   bash benchmarks/gpu_suite.sh B   # planner (issue 5) + MJX validation (issue 6)
+#   bash benchmarks/gpu_suite.sh S   # one short call: engine, OWS, planner
 #   bash benchmarks/gpu_suite.sh C   # remaining engine workloads, seed 002, common grasp (issue 7)
 # Wheels for what the device image lacks (mujoco, mjx, trimesh, ...) are
 # carried in .whl/ and installed with --target; results go to $OUT and
@@ -45,6 +46,12 @@ case "$STAGE" in
   E)  # engine targets only (short lease)
     run engine 360 python3 "$R/benchmarks/bench_engine.py" --only l1_m4_k8 exact_l1_m4 exact_linf_m5 \
         --batch 65536 --repeats 3 --pool 16 --name engine
+    ;;
+  S)  # one call when ~15 device minutes are left: engine targets, OWS, planner
+    run engine 290 python3 "$R/benchmarks/bench_engine.py" --only l1_m4_k8 exact_l1_m4 exact_linf_m5 \
+        --batch 65536 --repeats 3 --pool 16 --name engine
+    run ows 110 python3 "$R/benchmarks/bench_ows.py"
+    run planner 130 python3 "$R/benchmarks/bench_planner.py" --no-contacts --budget 110
     ;;
   B)
     run planner 230 python3 "$R/benchmarks/bench_planner.py" --no-contacts
