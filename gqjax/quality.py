@@ -115,11 +115,16 @@ class Config:
                              "(vertex indices are packed into 8 bits)")
 
     def grown(self, rc: "ResolvedConfig", factor: int) -> "Config":
-        """A copy with ``factor`` times the buffers of ``rc`` (CAPACITY retry)."""
-        facets = rc.facets * factor
+        """A copy with ``factor`` times the buffers of ``rc`` (CAPACITY retry).
+
+        A retry never uses less than the buffers derived from ``max_iters``:
+        a user's small capacity should cost a retry, not a result.
+        """
+        facets = max(rc.facets * factor, defaults.facet_capacity(rc.max_iters))
+        horizon = min(max(rc.horizon * factor, defaults.horizon_capacity(facets)), facets)
         return dataclasses.replace(
-            self, capacity=facets, horizon=min(rc.horizon * factor, facets),
-            visible=min(rc.visible * factor, facets))
+            self, capacity=facets, horizon=horizon,
+            visible=min(max(rc.visible * factor, horizon), facets))
 
     def resolve(self, dtype, *, exact: bool, generators: int) -> "ResolvedConfig":
         """Fill defaults for a dtype and a wrench-set kind (static numbers)."""
