@@ -20,7 +20,7 @@ differentiating ``h_W(u*)`` alone would pick one contact arbitrarily.
 from __future__ import annotations
 
 import functools
-from typing import Callable, Optional
+from typing import Callable, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
@@ -150,6 +150,58 @@ def ferrari_canny(points, normals, model: GraspModel, *, mask=None, tol=None, ma
       ValueError: bad shapes/dtypes, non-positive friction, unknown norm, or
         an unresolved ``torque_scale="radius"``.
     """
+    b = prepare_contacts(points, normals, model, mask=mask, tol=tol, max_iters=max_iters,
+                         config=config)
+
+    def make_fn(rc):
+        def fn(p, n, mk, mu_):
+            return _contacts_batched(p, n, mk, mu_, b.torque_scale, b.center, b.soft, rc=rc,
+                                     cone=model.cone, norm=model.norm)
+        return fn
+
+    out = _solve(make_fn, b.config, b.resolve, b.flat, b.size, chunk_size, progress,
+                 label_bytes=b.label_bytes)
+    return _reshape(out, b.batch_shape)
+
+
+class ContactBatch(NamedTuple):
+    """Validated, flattened contact inputs shared by the contact metrics.
+
+    Attributes:
+      flat: ``(points (B,m,3), normals (B,m,3), mask (B,m), friction (B,m))``.
+      size: B, the flattened batch size.
+      batch_shape: the caller's batch shape.
+      config: the merged :class:`Config`.
+      resolve: ``Config -> ResolvedConfig`` for this model and dtype.
+      torque_scale, center, soft: the model's numbers as arrays.
+      label_bytes: bytes of one support point's label (contact coefficients).
+    """
+
+    flat: tuple
+    size: int
+    batch_shape: tuple
+    config: Config
+    resolve: Callable
+    torque_scale: jax.Array
+    center: jax.Array
+    soft: Optional[jax.Array]
+    label_bytes: int
+
+
+def prepare_contacts(points, normals, model: GraspModel, *, mask, tol, max_iters,
+                     config: Optional[Config]) -> ContactBatch:
+    """Validate contact inputs in Python (before any tracing) and flatten the batch.
+
+    Args:
+      points, normals: (..., m, 3) contacts.
+      model: :class:`gqjax.GraspModel`.
+      mask: optional (..., m) bool.
+      tol, max_iters, config: as :func:`ferrari_canny`.
+    Returns:
+      :class:`ContactBatch`.
+    Raises:
+      ValueError: as :func:`ferrari_canny`.
+    """
     if not isinstance(model, GraspModel):
         raise ValueError(f"model must be a gqjax.GraspModel, got {type(model).__name__}")
     model.require_numeric_scale()
@@ -177,16 +229,8 @@ def ferrari_canny(points, normals, model: GraspModel, *, mask=None, tol=None, ma
     ts = jnp.asarray(model.torque_scale, dtype)
     center = jnp.zeros(3, dtype) if model.center is None else jnp.asarray(model.center, dtype)
     soft = None if model.soft_finger is None else jnp.asarray(model.soft_finger, dtype)
-
-    def make_fn(rc):
-        def fn(p, n, mk, mu_):
-            return _contacts_batched(p, n, mk, mu_, ts, center, soft, rc=rc, cone=model.cone,
-                                     norm=model.norm)
-        return fn
-
-    out = _solve(make_fn, cfg, resolve, flat, B, chunk_size, progress,
-                 label_bytes=m * 4 * points.dtype.itemsize)
-    return _reshape(out, batch_shape)
+    return ContactBatch(flat, B, batch_shape, cfg, resolve, ts, center, soft,
+                        m * 4 * dtype.itemsize)
 
 
 def _solve(make_fn, cfg, resolve, flat, B, chunk_size, progress, *, label_bytes, extra_bytes=0):

@@ -462,54 +462,30 @@ def _task_batched(points, normals, mask, mu, ts, center, soft, task_data, *, rc,
 def _task_quality(points, normals, model, task_data, kind, *, mask, tol, max_iters, config,
                   chunk_size, progress) -> Quality:
     """Shared driver of :func:`ows_quality` and :func:`ellipsoid_task_quality`."""
-    if not isinstance(model, GraspModel):
-        raise ValueError(f"model must be a gqjax.GraspModel, got {type(model).__name__}")
-    model.require_numeric_scale()
-    points, normals = validation.check_contacts(points, normals)
-    dtype = points.dtype
-    batch_shape, m = points.shape[:-2], points.shape[-2]
-    mask = validation.check_mask(mask, batch_shape + (m,))
-    if mask is None:
-        mask = jnp.ones(batch_shape + (m,), bool)
-    try:
-        mu = jnp.broadcast_to(jnp.asarray(model.friction, dtype), batch_shape + (m,))
-    except ValueError as exc:
-        raise ValueError(f"friction of shape {np.shape(model.friction)} does not broadcast "
-                         f"to the contacts' shape {batch_shape + (m,)}") from exc
+    b = metrics.prepare_contacts(points, normals, model, mask=mask, tol=tol,
+                                 max_iters=max_iters, config=config)
+    dtype = b.flat[0].dtype
     task_data = jnp.asarray(task_data, dtype)
-    cfg = metrics._merge_config(config, tol, max_iters)
-    gens = metrics._contact_generators(model, m)
-
-    def resolve(c):
-        return c.resolve(dtype, exact=not model.linearized, generators=gens)
-
-    resolve(cfg)  # validate before tracing
-    B = int(np.prod(batch_shape, dtype=np.int64))
-    flat = (points.reshape(B, m, 3), normals.reshape(B, m, 3), mask.reshape(B, m),
-            mu.reshape(B, m))
-    ts = jnp.asarray(model.torque_scale, dtype)
-    center = jnp.zeros(3, dtype) if model.center is None else jnp.asarray(model.center, dtype)
-    soft = None if model.soft_finger is None else jnp.asarray(model.soft_finger, dtype)
 
     def make_fn(rc):
         def fn(p, n, mk, mu_):
-            return _task_batched(p, n, mk, mu_, ts, center, soft, task_data, rc=rc,
-                                 cone=model.cone, norm=model.norm, kind=kind)
+            return _task_batched(p, n, mk, mu_, b.torque_scale, b.center, b.soft, task_data,
+                                 rc=rc, cone=model.cone, norm=model.norm, kind=kind)
         return fn
 
-    label_bytes = m * 4 * dtype.itemsize
     # Budget for the new facets' task scores (horizon x task rows) in case XLA
     # materialises them instead of fusing the max.
     rows = task_data.shape[0]
 
     def bytes_per_grasp(rc):
-        return driver.state_bytes(rc, label_bytes) + rc.horizon * rows * dtype.itemsize
+        return driver.state_bytes(rc, b.label_bytes) + rc.horizon * rows * dtype.itemsize
 
     out = driver.solve_with_retry(
-        make_fn, cfg, resolve, flat, B, chunk_size=chunk_size, bytes_per_grasp=bytes_per_grasp,
+        make_fn, b.config, b.resolve, b.flat, b.size, chunk_size=chunk_size,
+        bytes_per_grasp=bytes_per_grasp,
         progress=progress, retries=defaults.CAPACITY_RETRIES, growth=defaults.CAPACITY_GROWTH,
         capacity_flag=int(Status.CAPACITY))
-    return metrics._reshape(out, batch_shape)
+    return metrics._reshape(out, b.batch_shape)
 
 
 def _check_task_vertices(task_vertices):
