@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gqjax import driver, validation
+from gqjax import defaults, driver, validation
 from gqjax import wrench as wrench_lib
 from gqjax.linalg_small import dot
 from gqjax.model import GraspModel, tangent_frame
@@ -52,16 +52,8 @@ __all__ = [
     "min_singular_value",
 ]
 
-# Relative tolerance of the grasp polygon's hull-edge test (a cross product,
-# i.e. an area, relative to the squared extent of the projected points):
-# points within it of a line count as collinear, points within its square
-# root (relative to the extent) of each other as one point.
-_POLYGON_RTOL = 1e-12
-
-# Singular values of the centred generator matrix below this times its
-# largest entry count as zero in gws_volume: W is then flat (volume 0), and
-# Qhull would fail or return a sliver's rounding-level volume.
-_FLAT_RANK_RTOL = 1e-12
+# The polygon hull-edge and flat-rank tolerances live in gqjax.defaults
+# (POLYGON_RTOL, FLAT_RANK_RTOL).
 
 # Largest explicit Minkowski sum gws_volume hulls for the L-inf norms; the
 # sum is pruned to its hull vertices after every summand, so this bounds the
@@ -262,8 +254,8 @@ def _polygon_area_one(points, mask):
     q = jnp.stack([X @ vecs[:, 2], X @ vecs[:, 1]], axis=-1)           # (m, 2)
     ext2 = jnp.max(jnp.where(mask, dot(q, q), 0.0))
     tiny = jnp.finfo(dtype).tiny
-    area_tol = _POLYGON_RTOL * jnp.maximum(ext2, tiny)
-    dup_tol2 = _POLYGON_RTOL * jnp.maximum(ext2, tiny)
+    area_tol = defaults.POLYGON_RTOL * jnp.maximum(ext2, tiny)
+    dup_tol2 = defaults.POLYGON_RTOL * jnp.maximum(ext2, tiny)
     m = points.shape[0]
     # A point repeated (to tolerance) counts once: keep its first occurrence.
     d2 = jnp.sum((q[:, None, :] - q[None, :, :]) ** 2, axis=-1)
@@ -376,7 +368,7 @@ def _hull_volume(P: np.ndarray) -> float:
 
     P = P - P.mean(axis=0)
     if len(P) < 7 or np.linalg.matrix_rank(
-            P, tol=_FLAT_RANK_RTOL * max(np.abs(P).max(), 1e-300)) < 6:
+            P, tol=defaults.FLAT_RANK_RTOL * max(np.abs(P).max(), defaults.HOST_TINY)) < 6:
         return 0.0  # flat: zero 6-D volume
     try:
         return float(ConvexHull(P).volume)

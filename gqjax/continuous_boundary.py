@@ -99,6 +99,8 @@ import numpy as np
 from scipy.optimize import lsq_linear, minimize, minimize_scalar
 from scipy.spatial import ConvexHull, QhullError
 
+from gqjax import defaults
+
 # The Remark after Eq. (39): lower bound on the decision variables that keeps
 # the sub-problems off their trivial zero solutions.
 PAPER_LOWER_BOUND = 1e-3
@@ -106,34 +108,21 @@ PAPER_LOWER_BOUND = 1e-3
 # theta_1 grid for the profile solver of Eqs. (36)/(39).  The profile is
 # Lipschitz in theta_1 with constant ~ |Phi| / lb; 720 points (0.5 degree)
 # bracket every basin seen on the paper-style grasps, and bounded Brent then
-# refines to THETA_XTOL.
+# refines to defaults.THETA_XTOL.
 THETA_GRID = 720
 THETA_REFINE = 4          # best grid minima that are refined
-THETA_XTOL = 1e-10        # Brent tolerance on theta_1 (radians)
 
-# Eq. (20)/(28) divide by the (3,2) entry of M_i; below this (relative to the
-# largest entry of M_i) the division is replaced by +-RATIO_GUARD and the
-# result carries a warning.  Symmetric grasps hit it (e.g. n_i = -n_1).
-RATIO_GUARD = 1e-12
-
-# SLSQP settings for all sub-problems (objectives are O(1) after rescaling).
-SLSQP_FTOL = 1e-15
+# SLSQP iteration cap for all sub-problems (objectives are O(1) after
+# rescaling); its ftol is defaults.SLSQP_FTOL.
 SLSQP_MAXITER = 500
-# An SOCP (Eqs. 37/38) counts as solved when its duality gap is below this
-# fraction of the scaled problem's unit (lb sigma)^2; SLSQP's own flag is
-# unreliable at zero-residual optima ("positive directional derivative").
-SOCP_GAP_RTOL = 1e-10
 
 # Sphere search of cartesian_product_q: Fibonacci directions, then
-# Nelder-Mead from the best few.
+# Nelder-Mead from the best few (tolerances: defaults.SPHERE_XATOL/FATOL).
 SPHERE_DIRECTIONS = 4096
 SPHERE_REFINE = 8
-SPHERE_XATOL = 1e-11
-SPHERE_FATOL = 1e-15
 
-# Singular values below this fraction of the largest count as zero when the
-# Qhull baseline finds the dimension of a (partial) Minkowski sum.
-HULL_RANK_RTOL = 1e-10
+# The remaining tolerances (the Eq. (20)/(28) ratio guard, the SOCP duality
+# gap, the Qhull baseline's rank test) live in gqjax.defaults too.
 
 _SUBPROBLEMS = ("d_1f", "d_1t", "d_2f", "d_2t")
 
@@ -350,14 +339,14 @@ def boundary_angle_coefficients(M: np.ndarray, mu: float):
     Returns:
       ``(a_c, b_c, a_s, b_s, guarded)`` with ``cos theta_i = a_c cos theta_1 +
       b_c`` and ``sin theta_i = a_s cos theta_1 + b_s``; ``guarded`` is True when
-      the (3,2) entry was below RATIO_GUARD and was replaced.
+      the (3,2) entry was below defaults.RATIO_GUARD and was replaced.
     """
     r = M
     r32 = r[2, 1]
     scale = max(1.0, float(np.max(np.abs(r))))
-    guarded = abs(r32) < RATIO_GUARD * scale
+    guarded = abs(r32) < defaults.RATIO_GUARD * scale
     if guarded:
-        r32 = RATIO_GUARD * scale * (1.0 if r32 >= 0 else -1.0)
+        r32 = defaults.RATIO_GUARD * scale * (1.0 if r32 >= 0 else -1.0)
     a_c = r[0, 0] - r[0, 1] * r[2, 0] / r32
     b_c = (r[0, 1] * (r[2, 2] - 1.0) / r32 - r[0, 2]) * mu
     a_s = r[1, 0] - r[1, 1] * r[2, 0] / r32
@@ -380,7 +369,7 @@ class _BoundaryProblem:
         self.n = A.shape[0]
         self.mu = mu
         self.lb = lb
-        self.sigma = max(float(np.max(np.linalg.norm(A, ord=2, axis=(1, 2)))), 1e-300)
+        self.sigma = max(float(np.max(np.linalg.norm(A, ord=2, axis=(1, 2)))), defaults.HOST_TINY)
         self.A = A / self.sigma
         coef = [boundary_angle_coefficients(M, mu) for M in Ms]
         self.coef = np.array([c[:4] for c in coef]).reshape(-1, 4)
@@ -433,7 +422,7 @@ def _solve_boundary_profile(prob: _BoundaryProblem, grid: int) -> SubproblemResu
     best = (vals[cand[0]], thetas[cand[0]])
     for k in cand:
         r = minimize_scalar(lambda th: prob.profile(th)[0], bounds=(thetas[k] - h, thetas[k] + h),
-                            method="bounded", options={"xatol": THETA_XTOL})
+                            method="bounded", options={"xatol": defaults.THETA_XTOL})
         evals += int(r.nfev)
         nit += int(r.nit)
         if r.fun < best[0]:
@@ -471,7 +460,7 @@ def _solve_boundary_slsqp(prob: _BoundaryProblem, n_starts: int) -> SubproblemRe
     for j in range(n_starts):
         z0 = np.concatenate([[2 * np.pi * (j + 0.5) / n_starts], np.ones(n)])
         r = minimize(fun, z0, jac=jac, bounds=bounds, method="SLSQP",
-                     options={"ftol": SLSQP_FTOL, "maxiter": SLSQP_MAXITER})
+                     options={"ftol": defaults.SLSQP_FTOL, "maxiter": SLSQP_MAXITER})
         nit += int(r.nit)
         nfev += int(r.nfev)
         if best is None or r.fun < best.fun:
@@ -494,7 +483,7 @@ def _solve_socp(A: np.ndarray, mu: float, lb: float) -> SubproblemResult:
     """
     t0 = time.perf_counter()
     n = A.shape[0]
-    sigma = max(float(np.max(np.linalg.norm(A, ord=2, axis=(1, 2)))), 1e-300)
+    sigma = max(float(np.max(np.linalg.norm(A, ord=2, axis=(1, 2)))), defaults.HOST_TINY)
     J = np.concatenate(list(A / sigma), axis=1)            # (3, 3n)
 
     def fun(y):
@@ -521,13 +510,13 @@ def _solve_socp(A: np.ndarray, mu: float, lb: float) -> SubproblemResult:
     y0 = np.tile([0.0, 0.0, 1.0], n)
     r = minimize(fun, y0, jac=jac, bounds=bounds, method="SLSQP",
                  constraints=[{"type": "ineq", "fun": cone, "jac": cone_jac}],
-                 options={"ftol": SLSQP_FTOL, "maxiter": SLSQP_MAXITER})
+                 options={"ftol": defaults.SLSQP_FTOL, "maxiter": SLSQP_MAXITER})
     y = r.x.reshape(n, 3)
     # SLSQP may end a hair outside the cone; pull tangential parts back in so
     # the reported point is feasible (changes the value at rounding level).
     rad = np.linalg.norm(y[:, :2], axis=1)
     lim = mu * y[:, 2]
-    shrink = np.where(rad > lim, lim / np.maximum(rad, 1e-300), 1.0)
+    shrink = np.where(rad > lim, lim / np.maximum(rad, defaults.HOST_TINY), 1.0)
     y[:, :2] *= shrink[:, None]
     y[:, 2] = np.clip(y[:, 2], 1.0, 1.0 / lb)
     x = lb * y
@@ -536,7 +525,7 @@ def _solve_socp(A: np.ndarray, mu: float, lb: float) -> SubproblemResult:
     gap = _socp_gap(A, mu, lb, point)
     # Certified when the optimum is pinned to within the tolerance: either the
     # gap is small, or the value itself is (then 0 <= optimum <= value).
-    tol = SOCP_GAP_RTOL * (lb * sigma) ** 2
+    tol = defaults.SOCP_GAP_RTOL * (lb * sigma) ** 2
     ok = bool(r.success) or min(gap, d) <= tol
     return SubproblemResult(d, x.reshape(-1), point, ok, f"SLSQP: {r.message}",
                             int(r.nit), int(r.nfev), time.perf_counter() - t0, gap)
@@ -609,7 +598,7 @@ def continuous_boundary_q(points, normals, friction, *, center=None, torque_scal
         if prob.guarded:
             eq = "20" if name == "d_1f" else "28"
             warnings.append(f"Eq. ({eq}): (3,2) entry of M_i ~ 0 for contacts {prob.guarded} "
-                            f"(division guarded by {RATIO_GUARD:g})")
+                            f"(division guarded by {defaults.RATIO_GUARD:g})")
         subs[name] = (_solve_boundary_profile(prob, int(theta_grid)) if method == "profile"
                       else _solve_boundary_slsqp(prob, int(n_starts)))
     subs["d_1t"] = _solve_socp(SR, mu, lb)   # Eq. (37)
@@ -665,7 +654,8 @@ def _min_on_sphere(h, directions: int, refine: int):
             return u / np.linalg.norm(u)
 
         r = minimize(lambda ab: float(h(chart(ab)[None])[0]), np.zeros(2), method="Nelder-Mead",
-                     options={"xatol": SPHERE_XATOL, "fatol": SPHERE_FATOL, "maxiter": 4000,
+                     options={"xatol": defaults.SPHERE_XATOL, "fatol": defaults.SPHERE_FATOL,
+                              "maxiter": 4000,
                               "initial_simplex": np.array([[0, 0], [0.05, 0], [0, 0.05]])})
         if r.fun < best_v:
             best_v, best_u = float(r.fun), chart(r.x)
@@ -742,7 +732,7 @@ def product_set_bracket(points, normals, friction, *, center=None, torque_scale=
                 P = _hull_vertices((P[:, None, :] + sets[i][None]).reshape(-1, 3))
             X = P - P.mean(axis=0)
             sv = np.linalg.svd(X, compute_uv=False)
-            if sv.size < 3 or sv[2] <= HULL_RANK_RTOL * max(sv[0], 1e-300):
+            if sv.size < 3 or sv[2] <= defaults.HULL_RANK_RTOL * max(sv[0], defaults.HOST_TINY):
                 radii.append(0.0)            # flat sum: origin on its boundary
             else:
                 radii.append(max(float(np.min(-ConvexHull(P).equations[:, -1])), 0.0))
@@ -783,7 +773,7 @@ def _hull_vertices(P: np.ndarray) -> np.ndarray:
     _, sv, Vt = np.linalg.svd(X, full_matrices=False)
     if sv.size == 0 or sv[0] == 0:
         return P[:1]
-    r = int(np.sum(sv > HULL_RANK_RTOL * sv[0]))
+    r = int(np.sum(sv > defaults.HULL_RANK_RTOL * sv[0]))
     Y = X @ Vt[:r].T
     if r == 1:
         return P[[int(np.argmin(Y[:, 0])), int(np.argmax(Y[:, 0]))]]
@@ -850,7 +840,8 @@ def qhull_m_q(points, normals, friction, m_edges, *, center=None, torque_scale=1
     X = P - P.mean(axis=0)
     sv = np.linalg.svd(X, compute_uv=False)
     hull = None
-    if sv.size >= 6 and int(np.sum(sv > HULL_RANK_RTOL * max(sv[0], 1e-300))) == 6:
+    if sv.size >= 6 and int(np.sum(
+            sv > defaults.HULL_RANK_RTOL * max(sv[0], defaults.HOST_TINY))) == 6:
         try:
             hull = ConvexHull(P)
         except QhullError:

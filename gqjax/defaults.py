@@ -157,3 +157,166 @@ REFERENCE_WOLFE_ITERS_PER_POINT = 50
 # Largest explicit Minkowski sum the reference enumerates (k**m points):
 # beyond it the full hull is hours of CPU and memory-bound.
 MINKOWSKI_MAX_POINTS = 2 ** 18
+
+
+# --- Host-side float64 guards (numpy code in several modules) ----------------
+# Floor for a divisor or a scale in host (numpy float64) code: far below any
+# real magnitude, so it only matters for an all-zero input, where it turns
+# 0 / 0 into 0 (and a relative threshold of 0 into a positive one) instead of
+# NaN.  Host code is always float64, so one value serves everywhere.
+HOST_TINY = 1e-300
+
+
+# --- Mesh surface (gqjax.surface) --------------------------------------------
+# Faces whose area is below this fraction of size**2 are dropped on the host:
+# they carry no surface and their plane normal is undefined.  (cereal.stl and
+# milk.stl have exactly-zero-area faces.)
+DEGENERATE_AREA_REL = 1e-12
+# Default crease angle for normal smoothing (degrees): the boxes and cylinders
+# in ../shared/meshes have 90 degree creases, tessellated curved surfaces bend
+# by well under 30 degrees per edge.
+CREASE_ANGLE_DEG = 35.0
+# Near the surface the crease-turning normal fades out over this distance
+# (fraction of the size): at d -> 0 the offset direction is undefined.
+CREASE_BLEND_REL = 0.01
+# Winding-number threshold of the inside test: the generalised winding number
+# is about 1 inside and 0 outside, so halfway is the least sensitive to the
+# smooth in-between values near holes of open meshes.
+INSIDE_WINDING = 0.5
+
+
+# --- Contact planner (gqjax.plan.contact_planner) ----------------------------
+# A returned grasp counts as feasible when its constraints hold to this
+# fraction (of d_min for separation, of the size for forbidden zones): the
+# exact penalties leave violations of the order of the last steps' length.
+FEASIBILITY_SLACK_REL = 0.02
+# Two grasps are the same grasp when, for the best matching of their contacts,
+# every contact moved less than this fraction of the object size.
+DISTINCT_TOL_REL = 0.05
+# distinct_grasps' centroid prefilter queries a radius this much (relative)
+# above tol, so rounding of the centroid distance can never drop a pair whose
+# contact distance is exactly tol (the prefilter must stay exact).
+DEDUP_RADIUS_SLACK_REL = 1e-12
+
+
+# --- Hand planner (gqjax.plan.hand_planner) ----------------------------------
+# A fingertip touches when |d - r| <= CONTACT_TOL_REL * size, and a collision
+# sphere may sink PENETRATION_TOL_REL * size into the object before it is
+# penalised or flagged: the SDF grid interpolates linearly between nodes, so
+# values near the surface carry an error of a fraction of a cell.
+CONTACT_TOL_REL = 0.02
+PENETRATION_TOL_REL = 0.02
+# Joint-limit (and tendon-limit) violations below this fraction of the range
+# count as inside: the final evaluation clips the joints to their limits, so
+# only rounding is left to tolerate there; tendon limits are not clipped and
+# must hold to the same fraction.
+LIMIT_TOL_REL = 1e-6
+# Two unit vectors with cosine below -1 + ANTIPARALLEL_TOL are treated as
+# opposite when building the rotation between them: the general formula
+# divides by 1 + cos, which is pure rounding there.
+ANTIPARALLEL_TOL = 1e-12
+# A seed's approach axis (inward normal plus the unit direction to the centre)
+# shorter than this has no direction (the two cancel); the normal alone is
+# used instead.  Both terms are unit vectors, so this is far below any real
+# length.
+INIT_APPROACH_MIN = 1e-9
+# A seed's grasp centre is offset inward by INIT_DEPTH_RANGE times the
+# distance from its sampled surface point to the object centre, that distance
+# floored at this fraction of the object size: a sample at (or next to) the
+# centre still gets a non-zero offset.
+INIT_DEPTH_MIN_REL = 1e-3
+
+
+# --- Hand loading (gqjax.hands.loader) ---------------------------------------
+# When the approach axis is guessed from the mid-range fingertips, a mean tip
+# position closer than this (m) to the hand origin gives no direction, and +z
+# is used instead.  Hand models are centimetres across, so real tips are
+# orders of magnitude farther.
+APPROACH_GUESS_MIN = 1e-9
+
+
+# --- Physics validation (gqjax.validate) -------------------------------------
+# Shortest normal (or wrist quaternion) accepted as a direction (shorter: a
+# "zero normal" error).  Checked on the host in float64 before normalising:
+# it only catches zero vectors, any real input clears it by far.
+NORMAL_MIN = 1e-12
+# Shortest lever (m, or 1 for slides) for which a joint counts as moving a
+# fingertip; joints below it get the hand's largest lever for their gain.
+LEVER_MIN = 1e-9
+
+
+# --- Classic quality measures (gqjax.classic) --------------------------------
+# Relative tolerance of the grasp polygon's hull-edge test (a cross product,
+# i.e. an area, relative to the squared extent of the projected points):
+# points within it of a line count as collinear, points within its square
+# root (relative to the extent) of each other as one point.
+POLYGON_RTOL = 1e-12
+# Singular values of the centred generator matrix below this times its
+# largest entry count as zero in gws_volume: W is then flat (volume 0), and
+# Qhull would fail or return a sliver's rounding-level volume.
+FLAT_RANK_RTOL = 1e-12
+
+
+# --- Robust quality (gqjax.robust) -------------------------------------------
+# Perturbed friction coefficients are clipped to this floor: a Gaussian draw
+# can be <= 0, which the engine rejects as invalid input.  With Dex-Net's
+# mu = 0.5, sigma = 0.1 a draw below the floor has probability ~3e-7.
+FRICTION_FLOOR = 1e-3
+
+
+# --- Continuous-boundary baseline (gqjax.continuous_boundary) ----------------
+# Brent tolerance on theta_1 (radians) when refining the profile solver's best
+# grid minima: far below the 0.5 degree grid, so the refined minimum is the
+# basin's, not the grid's.
+THETA_XTOL = 1e-10
+# Eq. (20)/(28) divide by the (3,2) entry of M_i; below this (relative to the
+# largest entry of M_i) the division is replaced by +-RATIO_GUARD and the
+# result carries a warning.  Symmetric grasps hit it (e.g. n_i = -n_1).
+RATIO_GUARD = 1e-12
+# SLSQP's (absolute) ftol for all sub-problems: the objectives are O(1) after
+# rescaling, so this runs SLSQP to float64 rounding.
+SLSQP_FTOL = 1e-15
+# An SOCP (Eqs. 37/38) counts as solved when its duality gap is below this
+# fraction of the scaled problem's unit (lb sigma)^2; SLSQP's own flag is
+# unreliable at zero-residual optima ("positive directional derivative").
+SOCP_GAP_RTOL = 1e-10
+# Nelder-Mead tolerances of cartesian_product_q's sphere search (chart
+# coordinates, O(1) support values): tight enough for the ~1e-9 relative
+# accuracy its docstring states.
+SPHERE_XATOL = 1e-11
+SPHERE_FATOL = 1e-15
+# Singular values below this fraction of the largest count as zero when the
+# Qhull baseline finds the dimension of a (partial) Minkowski sum.
+HULL_RANK_RTOL = 1e-10
+
+
+# --- Common-grasp search (gqjax.common_grasp) --------------------------------
+# Rounding slack of the Theorem 3 / force-bound filters, in ulps of the dtype:
+# a grasp is rejected only when it fails the condition by more than this, so
+# rounding can only keep a grasp (the safe side), never drop a force-closure
+# one.
+FILTER_SLACK_ULPS = 1024.0
+# Tips of three unit normals closer to collinear than this (|cross| of the
+# tip edges) define no plane; such a triplet is treated as passing Lemma 2.
+DEGENERATE_TIPS = 1e-9
+# A triangle whose doubled area is below this fraction of its longest edge
+# squared is degenerate (collinear contacts): it has no normal, and a grasp
+# whose base triangle is degenerate gets no feature vector.
+FEATURE_DEGENERATE_AREA_RTOL = 1e-7
+# IsSimilar defaults (Eqs. 27-28, Section 7.1 of seed 003): edges may extend
+# by at most 4 %, and respective normals differ by at most 2 alpha atan(mu)
+# with the paper's safety factor alpha = 0.5.
+SIMILAR_EDGE_TOL = 0.04
+SIMILAR_ALPHA = 0.5
+# Slack of the IsSimilar comparisons on embedded (tolerance-scaled) vectors:
+# a pair exactly at a tolerance (a grasp compared with itself after rounding)
+# must pass.
+SIMILAR_SLACK = 1e-9
+# Absolute slack (radians) of Eq. 28's normal-angle test, for the same
+# reason: a pair exactly at the angle limit must pass despite the rounding of
+# the dot product and the arc cosine.
+SIMILAR_ANGLE_SLACK = 1e-9
+# Tie tolerance of the canonical feature order, in ulps of the dtype: equal
+# longest edges (or areas, or base angles) "within the floating point error"
+# give one feature vector per tied order (Section 4.1).
+TIE_ULPS = 64.0

@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gqjax import validation
+from gqjax import defaults, validation
 from gqjax.metrics import ferrari_canny
 from gqjax.model import GraspModel, tangent_frame
 from gqjax.quality import Config, Status
@@ -39,10 +39,9 @@ from gqjax.quality import Config, Status
 __all__ = ["DEXNET_PRESET", "FRICTION_FLOOR", "PRESETS", "RobustQuality", "perturb_contacts",
            "robust_quality"]
 
-# Perturbed friction coefficients are clipped to this floor: a Gaussian draw
-# can be <= 0, which the engine rejects as invalid input.  With Dex-Net's
-# mu = 0.5, sigma = 0.1 a draw below the floor has probability ~3e-7.
-FRICTION_FLOOR = 1e-3
+# The friction floor lives in gqjax.defaults; alias because it is part of
+# this module's public names (__all__) and tests read robust.FRICTION_FLOOR.
+FRICTION_FLOOR = defaults.FRICTION_FLOOR
 
 # Dex-Net's robust Ferrari-Canny defaults, from BerkeleyAutomation/dex-net
 # test/config.yaml, metrics.robust_ferrari_canny (quality_type
@@ -122,7 +121,7 @@ def _perturb_one(key, points, normals, mu, sp, sn, sf):
     ang = jnp.sqrt(jnp.where(pos, ang2, 1.0))
     axis = (om[:, :1] * t1 + om[:, 1:] * t2) / ang[:, None]
     n_new = jnp.where(pos[:, None], jnp.cos(ang)[:, None] * n + jnp.sin(ang)[:, None] * axis, n)
-    f = jnp.maximum(mu + sf * jax.random.normal(kf, (m,), dt), FRICTION_FLOOR)
+    f = jnp.maximum(mu + sf * jax.random.normal(kf, (m,), dt), defaults.FRICTION_FLOOR)
     return p, n_new, f
 
 

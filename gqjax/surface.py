@@ -65,21 +65,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gqjax import defaults
+
 sg = jax.lax.stop_gradient
 
-# Faces whose area is below this fraction of size**2 are dropped on the host:
-# they carry no surface and their plane normal is undefined.  (cereal.stl and
-# milk.stl have exactly-zero-area faces.)
-DEGENERATE_AREA_REL = 1e-12
-# Default crease angle for normal smoothing (degrees): the boxes and cylinders
-# in ../shared/meshes have 90 degree creases, tessellated curved surfaces bend
-# by well under 30 degrees per edge.
-CREASE_ANGLE_DEG = 35.0
-# Near the surface the crease-turning normal fades out over this distance
-# (fraction of the size): at d -> 0 the offset direction is undefined.
-CREASE_BLEND_REL = 0.01
-# Winding-number threshold of the inside test (1 inside, 0 outside).
-INSIDE_WINDING = 0.5
+# The tolerances of this module (degenerate faces, crease angle and blend,
+# inside test) live in gqjax.defaults; alias for callers that read the inside
+# threshold from here (tests/test_surface.py).
+INSIDE_WINDING = defaults.INSIDE_WINDING
 # Default SDF grid padding beyond the mesh bounds, as a fraction of the size,
 # and the default resolution (nodes per axis).
 SDF_PADDING_REL = 0.5
@@ -233,7 +226,7 @@ def _corner_normals(vertices, faces, face_normals, crease_angle_deg):
         u = tri[:, (i + 1) % 3] - tri[:, i]
         w = tri[:, (i + 2) % 3] - tri[:, i]
         cosang = np.einsum("ij,ij->i", u, w) / np.maximum(
-            np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1), 1e-300)
+            np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1), defaults.HOST_TINY)
         angles[:, i] = np.arccos(np.clip(cosang, -1.0, 1.0))
     cos_crease = math.cos(math.radians(crease_angle_deg))
     F = len(faces)
@@ -273,7 +266,7 @@ def _edge_creases(faces, face_normals, crease_angle_deg):
     return crease.reshape(F, 3)
 
 
-def prepare_surface(mesh, *, crease_angle: float = CREASE_ANGLE_DEG, center=None,
+def prepare_surface(mesh, *, crease_angle: float = defaults.CREASE_ANGLE_DEG, center=None,
                     forbidden_faces=None, pad_faces_to: Optional[int] = None,
                     dtype=None) -> PreparedMesh:
     """Clean a mesh and put its triangles on the device.
@@ -328,7 +321,7 @@ def prepare_surface(mesh, *, crease_angle: float = CREASE_ANGLE_DEG, center=None
                 raise ValueError(f"forbidden_faces indices must lie in [0, {n_in})")
             forbid[ff] = True
 
-    keep = np.asarray(tm.area_faces) > DEGENERATE_AREA_REL * size ** 2
+    keep = np.asarray(tm.area_faces) > defaults.DEGENERATE_AREA_REL * size ** 2
     if not keep.any():
         raise ValueError("every face of the mesh is degenerate")
     face_index = np.nonzero(keep)[0]
@@ -504,7 +497,7 @@ def project(surface: Surface, x) -> Projection:
       smoothed normal at ``point``; where the nearest feature is a crease edge
       or vertex it turns with the direction ``(point - x) / |point - x|``
       (see the module docstring), fading to the face's normal as ``x`` reaches
-      the surface (over ``CREASE_BLEND_REL * size``).
+      the surface (over ``defaults.CREASE_BLEND_REL * size``).
     """
     f, _ = nearest_face(surface, x)
     a, b, c = surface.a[f], surface.b[f], surface.c[f]
@@ -519,7 +512,7 @@ def project(surface: Surface, x) -> Projection:
     on_edge = k > 0
     crease = on_edge & surface.edge_crease[f, jnp.maximum(k - 1, 0)]
     offset_dir = jnp.where(on_edge, diff / distance, nf)
-    blend = jnp.clip(distance / (CREASE_BLEND_REL * surface.size), 0.0, 1.0)
+    blend = jnp.clip(distance / (defaults.CREASE_BLEND_REL * surface.size), 0.0, 1.0)
     turn = jnp.where(crease, blend, 0.0)
     normal = _normalize(phong + turn * (offset_dir - nf))
     return Projection(point=point, normal=normal, distance=distance, face=f, bary=w)
@@ -621,7 +614,7 @@ def sdf(grid: SDFGrid, x):
 def _sdf_chunk(surface: Surface, x):
     def one(y):
         d = unsigned_distance(surface, y)
-        inside = winding_number(surface, y) > INSIDE_WINDING
+        inside = winding_number(surface, y) > defaults.INSIDE_WINDING
         return jnp.where(inside, -d, d)
 
     return jax.vmap(one)(x)

@@ -57,10 +57,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gqjax import defaults
 from gqjax.contacts import load_mesh
 from gqjax.hands.kinematics import quat_to_mat
 
 # --- protocol defaults (candidates for gqjax.defaults) -----------------------
+# (The zero-normal and joint-lever thresholds live in gqjax.defaults.)
 #: Gravity magnitude used to turn mass ratios into forces (m/s^2).
 GRAVITY = 9.81
 #: Disturbance force as a multiple of the object's weight (DexGraspNet: 1 g).
@@ -98,8 +100,6 @@ SOLREF_TIMESTEPS = 2.0
 SOLIMP = (0.99, 0.999, 0.0005, 0.5, 2.0)
 #: Object density (kg/m^3) used for the mass when none is given.
 DENSITY = 1000.0
-#: Shortest normal accepted as a direction (shorter: "zero normal" error).
-NORMAL_MIN = 1e-12
 #: Parking distance of masked (inactive) fingertips, in hull extents.
 PARK_DISTANCE_REL = 10.0
 
@@ -108,7 +108,8 @@ PARK_DISTANCE_REL = 10.0
 #: as a fraction of the hull's largest extent. It exceeds the planner's
 #: touch tolerance (2 % of the size), so a tip left a little short of the
 #: surface still closes onto it, and it sets the joint stiffness
-#: kp_j = squeeze * m g * L_j^2 / depth (L_j: the joint's lever, below).
+#: kp_j = squeeze * m g * L_j^2 / depth (L_j: the joint's lever, the fastest
+#: fingertip speed per unit joint speed at the hand's qpos0).
 HAND_SQUEEZE_DEPTH_REL = 0.05
 #: Hand geom types that collide with the object hull as they are (the
 #: pairs with a mesh that MJX's collision driver implements). MJX has no
@@ -118,9 +119,6 @@ HAND_SQUEEZE_DEPTH_REL = 0.05
 #: non-colliding geoms.
 MESH_COLLIDING_GEOMS = ("mjGEOM_SPHERE", "mjGEOM_CAPSULE", "mjGEOM_BOX", "mjGEOM_MESH")
 SPHERE_COVERED_GEOMS = ("mjGEOM_CYLINDER", "mjGEOM_ELLIPSOID")
-#: Shortest lever (m, or 1 for slides) for which a joint counts as moving a
-#: fingertip; joints below it get the hand's largest lever for their gain.
-LEVER_MIN = 1e-9
 #: Name of the object body added to a hand's model.
 HAND_OBJECT = "gqjax_object"
 
@@ -186,7 +184,7 @@ def _as_grasps(grasps, mask):
     if not (np.all(np.isfinite(points[mask])) and np.all(np.isfinite(normals[mask]))):
         raise ValueError("points and normals must be finite where the mask is set")
     norms = np.linalg.norm(normals, axis=-1)
-    if np.any(norms[mask] < NORMAL_MIN):
+    if np.any(norms[mask] < defaults.NORMAL_MIN):
         raise ValueError("every active contact needs a non-zero normal")
     normals = normals / np.where(norms > 0, norms, 1.0)[..., None]
     return points, normals, mask
@@ -473,7 +471,7 @@ def build_hand_model(mesh, hand, *, friction: float, mass: Optional[float] = Non
     for t in hand.tip_names:
         mujoco.mj_jacSite(model, data, jacp, None, model.site(t).id)
         lever = np.maximum(lever, np.linalg.norm(jacp[:, dofs], axis=0))
-    moving = lever > LEVER_MIN
+    moving = lever > defaults.LEVER_MIN
     fallback = float(np.max(lever)) if np.any(moving) else 1.0
     lever = np.where(moving, lever, fallback)
     kp = force * lever ** 2 / depth
@@ -520,7 +518,7 @@ def _as_hand_grasps(grasps, hand, mask):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"{name} must be finite")
     qn = np.linalg.norm(quat, axis=1)
-    if np.any(qn < NORMAL_MIN):
+    if np.any(qn < defaults.NORMAL_MIN):
         raise ValueError("wrist_quat must be non-zero")
     if mask is None:
         mask = np.ones((n, m), dtype=bool)
@@ -529,7 +527,7 @@ def _as_hand_grasps(grasps, hand, mask):
         if mask.shape != (n, m):
             raise ValueError(f"mask must have shape {(n, m)}, got {mask.shape}")
     nn = np.linalg.norm(normals, axis=-1)
-    if np.any(nn[mask] < NORMAL_MIN):
+    if np.any(nn[mask] < defaults.NORMAL_MIN):
         raise ValueError("every active contact needs a non-zero normal")
     normals = normals / np.where(nn > 0, nn, 1.0)[..., None]
     return qpos, pos, quat / qn[:, None], normals, mask

@@ -36,13 +36,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-# Rounding slack of the filters, in ulps of the dtype: a grasp is rejected
-# only when it fails the condition by more than this, so rounding can only
-# keep a grasp (the safe side), never drop a force-closure one.
-FILTER_SLACK_ULPS = 1024.0
-# Tips of three unit normals closer to collinear than this (|cross| of the
-# tip edges) define no plane; such a triplet is treated as passing Lemma 2.
-DEGENERATE_TIPS = 1e-9
+from gqjax import defaults
+
+# The filters' rounding slack (FILTER_SLACK_ULPS) and the collinear-tips
+# threshold (DEGENERATE_TIPS) live in gqjax.defaults.
 
 def count(k: int, n: int) -> int:
     """``C(k, n)``, the number of grasps Algorithm 3 scans."""
@@ -86,7 +83,7 @@ def _tips_plane(a, b, c):
     """Unit normal of the plane through three normals' tips, and its validity."""
     m = jnp.cross(b - a, c - a)
     mn = jnp.sqrt(jnp.sum(m * m))
-    ok = mn > DEGENERATE_TIPS
+    ok = mn > defaults.DEGENERATE_TIPS
     m = m / jnp.where(ok, mn, 1.0)
     # Orient towards the normals, so that m . a = the plane's distance >= 0.
     m = jnp.where(jnp.sum(m * a) < 0, -m, m)
@@ -108,7 +105,7 @@ def _farthest_mid(normals):
     jj = jnp.asarray([j for _, j in pairs])[k]
     u = normals[ii] + normals[jj]
     un = jnp.sqrt(jnp.sum(u * u))
-    ok = un > DEGENERATE_TIPS
+    ok = un > defaults.DEGENERATE_TIPS
     return u / jnp.where(ok, un, 1.0), ok
 
 
@@ -123,8 +120,8 @@ def _directions(normals):
     else:
         s = jnp.sum(normals, axis=0)
         sn = jnp.sqrt(jnp.sum(s * s))
-        dirs.append(s / jnp.where(sn > DEGENERATE_TIPS, sn, 1.0))
-        oks.append(sn > DEGENERATE_TIPS)
+        dirs.append(s / jnp.where(sn > defaults.DEGENERATE_TIPS, sn, 1.0))
+        oks.append(sn > defaults.DEGENERATE_TIPS)
     u, ok = _farthest_mid(normals)
     dirs.append(u)
     oks.append(ok)
@@ -132,7 +129,7 @@ def _directions(normals):
 
 
 def _slack(dtype):
-    return FILTER_SLACK_ULPS * float(np.finfo(np.dtype(dtype)).eps)
+    return defaults.FILTER_SLACK_ULPS * float(np.finfo(np.dtype(dtype)).eps)
 
 
 def lemma2_holds(a, b, c, mu):
@@ -179,7 +176,7 @@ def lemma3_holds(a, b, c, d):
 
     z = jnp.zeros_like(a)
     full = vol(a, b, c, d)
-    ok = jnp.abs(full) > DEGENERATE_TIPS
+    ok = jnp.abs(full) > defaults.DEGENERATE_TIPS
     lam = jnp.stack([vol(z, b, c, d), vol(a, z, c, d), vol(a, b, z, d), vol(a, b, c, z)])
     lam = lam / jnp.where(ok, full, 1.0)
     inside = jnp.all(lam >= -_slack(a.dtype))

@@ -60,10 +60,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-# A triangle whose doubled area is below this fraction of its longest edge
-# squared is degenerate (collinear contacts): it has no normal, and a grasp
-# whose base triangle is degenerate gets no feature vector.
-DEGENERATE_AREA_RTOL = 1e-7
+from gqjax import defaults
+
+# The degenerate-triangle tolerance lives in gqjax.defaults
+# (FEATURE_DEGENERATE_AREA_RTOL).
 
 
 def feature_dim(n: int) -> int:
@@ -221,10 +221,10 @@ def candidate_orders(n):
 def _nondegenerate(points):
     n = points.shape[0]
     d1 = jnp.sqrt(jnp.sum((points[1] - points[0]) ** 2))
-    ok = _tri_area2(points[0], points[1], points[2]) > DEGENERATE_AREA_RTOL * d1 * d1
+    floor = defaults.FEATURE_DEGENERATE_AREA_RTOL * d1 * d1
+    ok = _tri_area2(points[0], points[1], points[2]) > floor
     if n == 4:
-        ok = ok & (_tri_area2(points[0], points[2], points[3])
-                   > DEGENERATE_AREA_RTOL * d1 * d1)
+        ok = ok & (_tri_area2(points[0], points[2], points[3]) > floor)
     return ok
 
 

@@ -44,12 +44,11 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from gqjax import defaults
 from gqjax.common_grasp import features as feat_lib
 
-# Slack of the IsSimilar comparisons on embedded (tolerance-scaled) vectors:
-# a pair exactly at a tolerance (a grasp compared with itself after rounding)
-# must pass.
-SIMILAR_SLACK = 1e-9
+# The IsSimilar defaults and comparison slacks live in gqjax.defaults
+# (SIMILAR_EDGE_TOL, SIMILAR_ALPHA, SIMILAR_SLACK, SIMILAR_ANGLE_SLACK).
 # Rebuild the registry's k-d tree once the entries added since its last build
 # exceed this fraction of it (amortised O(Z log Z) in all).
 REBUILD_FRACTION = 0.25
@@ -68,8 +67,8 @@ class Tolerances:
       angle: tolerance of the shape angles in radians (default: ``edge``).
     """
 
-    edge: float = 0.04
-    alpha: float = 0.5
+    edge: float = defaults.SIMILAR_EDGE_TOL
+    alpha: float = defaults.SIMILAR_ALPHA
     angle: Optional[float] = None
 
     def __post_init__(self):
@@ -121,7 +120,7 @@ class Space:
     @property
     def radius(self) -> float:
         """Chebyshev (L-inf) radius that contains every similar pair."""
-        return 1.0 + 2 * SIMILAR_SLACK
+        return 1.0 + 2 * defaults.SIMILAR_SLACK
 
     def embed(self, features: np.ndarray, local_normals: np.ndarray) -> np.ndarray:
         """Embed feature rows (N, d) and frame normals (N, n, 3) -> (N, dim)."""
@@ -146,7 +145,7 @@ class Space:
     def similar(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """IsSimilar (Algorithm 5) on embedded rows: x, y (..., dim) -> (...,) bool."""
         S = self.shape_dim
-        lim = 1.0 + SIMILAR_SLACK
+        lim = 1.0 + defaults.SIMILAR_SLACK
         shape_ok = np.all(np.abs(x[..., :S] - y[..., :S]) <= lim, axis=-1)
         dn = x[..., S:] - y[..., S:]
         dn = dn.reshape(dn.shape[:-1] + (self.n, 3))
@@ -200,9 +199,9 @@ def is_similar(x_features, y_features, tol: Tolerances, mu: float, *, x_normals=
     li = feat_lib.length_index()
     for i in range(S):                                     # Eq. 27
         if i == li:
-            if abs(math.log(x[i]) - math.log(y[i])) > tol.log_tol * (1 + SIMILAR_SLACK):
+            if abs(math.log(x[i]) - math.log(y[i])) > tol.log_tol * (1 + defaults.SIMILAR_SLACK):
                 return False
-        elif abs(x[i] - y[i]) > tol.angle_tol * (1 + SIMILAR_SLACK):
+        elif abs(x[i] - y[i]) > tol.angle_tol * (1 + defaults.SIMILAR_SLACK):
             return False
     if n == 3:
         xn, yn = normals_from_features3(x), normals_from_features3(y)
@@ -213,7 +212,7 @@ def is_similar(x_features, y_features, tol: Tolerances, mu: float, *, x_normals=
     lim = tol.normal_angle(mu)
     for i in range(n):                                     # Eq. 28
         c = float(np.clip(np.dot(xn[i], yn[i]), -1.0, 1.0))
-        if math.acos(c) > lim + 1e-9:
+        if math.acos(c) > lim + defaults.SIMILAR_ANGLE_SLACK:
             return False
     return True
 

@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gqjax import contacts as contacts_lib
+from gqjax import defaults
 from gqjax.metrics import ferrari_canny
 from gqjax.model import GraspModel
 from gqjax.quality import Config, Status
@@ -53,10 +54,7 @@ FEATURE_BATCH = {"cpu": 1 << 12, "gpu": 1 << 18}
 # Gathers of feature rows are padded to a multiple of this many rows, so that
 # only a few index shapes are ever compiled.
 GATHER_QUANTUM = 1 << 12
-# Tie tolerance of the canonical order, in ulps of the dtype: equal longest
-# edges (or areas, or base angles) "within the floating point error" give one
-# feature vector per tied order (Section 4.1).
-TIE_ULPS = 64.0
+# The tie tolerance of the canonical order (TIE_ULPS) lives in gqjax.defaults.
 
 
 def seed_model(friction: float = 1.15, cone: Any = 5) -> GraspModel:
@@ -445,7 +443,7 @@ def _rearrange(reg: join_lib.Registry, sets: List[ObjectGraspSet], space: join_l
         features[:, 6:9] = np.where(t <= -np.pi / 2, t + 2 * np.pi, t)
     dp = mean(LP)
     dn = mean(LN)
-    dn /= np.maximum(np.linalg.norm(dn, axis=-1, keepdims=True), 1e-300)
+    dn /= np.maximum(np.linalg.norm(dn, axis=-1, keepdims=True), defaults.HOST_TINY)
     # Best-quality contributor per (entry, object).
     order = np.lexsort((-Q[g], obj, entry))
     e2, o2, g2 = entry[order], obj[order], g[order]
@@ -534,7 +532,7 @@ def search(meshes: Sequence[Any], n_fingers: int = 3, model: Optional[GraspModel
     enum_chunk = int(enum_chunk or ENUM_CHUNK[kind])
     score_batch = int(score_batch or SCORE_BATCH[kind])
     feature_batch = int(feature_batch or FEATURE_BATCH[kind])
-    tie = float(tie_rtol if tie_rtol is not None else TIE_ULPS * np.finfo(dtype).eps)
+    tie = float(tie_rtol if tie_rtol is not None else defaults.TIE_ULPS * np.finfo(dtype).eps)
     scale = 1.0 / math.sqrt(1.0 + mu * mu) if forces == "unit" else 1.0
     q_min_engine = float(q_min) / scale
     space = join_lib.Space(n, mu, tol)

@@ -36,6 +36,8 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
+from gqjax import defaults
+
 # Sphere spacing along a capsule/box, as a fraction of the sphere radius: the
 # union of spheres then dips at most 1 - sqrt(1 - 0.25 s^2) ~ 13 % of the
 # radius between neighbours at s = 1.
@@ -521,7 +523,8 @@ def load_hand(source, fingertips: Optional[Sequence[str]] = None,
             data.qpos[:] = mid
             mujoco.mj_kinematics(model, data)
             tips_mid = to_hand(data.site_xpos[site_ids]).mean(axis=0)
-            approach = tips_mid if np.linalg.norm(tips_mid) > 1e-9 else np.array([0.0, 0.0, 1.0])
+            approach = (tips_mid if np.linalg.norm(tips_mid) > defaults.APPROACH_GUESS_MIN
+                        else np.array([0.0, 0.0, 1.0]))
             data.qpos[:] = qpos0
             mujoco.mj_kinematics(model, data)
             notes.append("approach axis guessed from the mid-range fingertips")

@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from gqjax import defaults
 from gqjax.metrics import ferrari_canny
 from gqjax.model import GraspModel
 from gqjax.quality import Config, Quality
@@ -55,16 +56,14 @@ LR_FINAL_FRACTION = 0.05
 OFFSET_REL = 0.05
 # Default minimum contact separation, as a fraction of the object size.
 MIN_SEPARATION_REL = 0.1
-# A returned grasp counts as feasible when its constraints hold to this
-# fraction (of d_min for separation, of the size for forbidden zones): the
-# exact penalties leave violations of the order of the last steps' length.
-FEASIBILITY_SLACK_REL = 0.02
+# Feasibility slack and the distinct-grasp tolerance live in gqjax.defaults;
+# aliases for callers that read them from here (tests, benchmarks, and
+# gqjax.plan's DISTINCT_TOL_REL export).
+FEASIBILITY_SLACK_REL = defaults.FEASIBILITY_SLACK_REL
+DISTINCT_TOL_REL = defaults.DISTINCT_TOL_REL
 # Quality floor substituted for rows the engine flags INVALID_INPUT (value
 # -inf), so one such row cannot poison the optimiser state of the others.
 INVALID_FLOOR = -1.0
-# Two grasps are the same grasp when, for the best matching of their contacts,
-# every contact moved less than this fraction of the object size.
-DISTINCT_TOL_REL = 0.05
 # distinct_grasps checks close pairs (by contact centroid) in chunks of this
 # many, and falls back to a greedy scan above DEDUP_MAX_PAIRS close pairs.
 DEDUP_CHUNK = 65536
@@ -198,8 +197,8 @@ def contact_penalty(points, pen: Penalties):
     scale_sep = jnp.where(d_min > 0, d_min, 1.0)
     penalty = pen.separation_weight * viol / scale_sep + pen.forbidden_weight * jnp.sum(
         depth) / pen.size
-    feasible = (dmin_pair >= (1.0 - FEASIBILITY_SLACK_REL) * d_min) & (
-        jnp.max(depth, initial=0.0) <= FEASIBILITY_SLACK_REL * pen.size)
+    feasible = (dmin_pair >= (1.0 - defaults.FEASIBILITY_SLACK_REL) * d_min) & (
+        jnp.max(depth, initial=0.0) <= defaults.FEASIBILITY_SLACK_REL * pen.size)
     return penalty, feasible
 
 
@@ -415,7 +414,7 @@ def plan_contacts(mesh, n_contacts: int, model: GraspModel, *, num_seeds: int = 
                   forbidden_weight: float = 10.0, offset: float = OFFSET_REL,
                   restarts: int = RESTARTS, init_points=None,
                   config: Optional[Config] = None, time_budget: Optional[float] = None,
-                  crease_angle: float = surface_lib.CREASE_ANGLE_DEG,
+                  crease_angle: float = defaults.CREASE_ANGLE_DEG,
                   dtype=None) -> PlanResult:
     """Plan fingertip contacts that maximise the signed Ferrari-Canny quality.
 
@@ -585,7 +584,7 @@ def distinct_grasps(points, tol: float, mask=None, max_permutations: int = 720) 
     Args:
       points: (N, m, 3) contacts.
       tol: distance (same units as ``points``), e.g.
-        ``DISTINCT_TOL_REL * size``.
+        ``defaults.DISTINCT_TOL_REL * size``.
       mask: optional (N,) bool of candidates (e.g. force closure & feasible).
       max_permutations: refuse ``m!`` above this (m <= 6).
     Returns:
@@ -608,8 +607,8 @@ def distinct_grasps(points, tol: float, mask=None, max_permutations: int = 720) 
 
     sub = pts[cand]
     cen = sub.mean(axis=1)
-    pairs = cKDTree(cen).query_pairs(r=float(tol) * (1 + 1e-12) + 1e-300,
-                                     output_type="ndarray")
+    radius = float(tol) * (1 + defaults.DEDUP_RADIUS_SLACK_REL) + defaults.HOST_TINY
+    pairs = cKDTree(cen).query_pairs(r=radius, output_type="ndarray")
     if len(pairs) > DEDUP_MAX_PAIRS:
         # Heavily clustered input: the greedy scan against the kept set is
         # cheaper than checking every close pair.

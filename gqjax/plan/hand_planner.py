@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from gqjax import defaults
 from gqjax import surface as surface_lib
 from gqjax.hands import Hand, hand_arrays, hand_forward
 from gqjax.hands.kinematics import HandArrays, mat_to_quat
@@ -61,14 +62,10 @@ sg = jax.lax.stop_gradient
 
 # Default Adam learning rate (normalised units per step).
 LEARNING_RATE = 0.02
-# A fingertip touches when |d - r| <= CONTACT_TOL_REL * size, and a collision
-# sphere may sink PENETRATION_TOL_REL * size into the object before it is
-# penalised or flagged: the SDF grid interpolates linearly between nodes, so
-# values near the surface carry an error of a fraction of a cell.
-CONTACT_TOL_REL = 0.02
-PENETRATION_TOL_REL = 0.02
-# Joint-limit violations below this fraction of the range count as inside.
-LIMIT_TOL_REL = 1e-6
+# The touch, penetration and joint-limit tolerances live in gqjax.defaults;
+# aliases for callers that read them from here (tests, benchmarks).
+CONTACT_TOL_REL = defaults.CONTACT_TOL_REL
+PENETRATION_TOL_REL = defaults.PENETRATION_TOL_REL
 # Seeds start with the grasp centre this far (fraction of the distance from
 # the sampled surface point to the object centre) inside the object.
 INIT_DEPTH_RANGE = (0.2, 0.8)
@@ -162,8 +159,8 @@ def _hand_one(surface, grid, ha, mx, d0, w: HandWeights, pos, quat, u):
                + w.limits * (jnp.sum(lim) + tend_sum))
     valid = ((jnp.max(jnp.abs(gap)) <= w.contact_tol)
              & (jnp.max(depth, initial=0.0) <= w.penetration_tol)
-             & (jnp.max(lim, initial=0.0) <= LIMIT_TOL_REL)
-             & (tend_sum <= LIMIT_TOL_REL))
+             & (jnp.max(lim, initial=0.0) <= defaults.LIMIT_TOL_REL)
+             & (tend_sum <= defaults.LIMIT_TOL_REL))
     aux = dict(point=pr.point, normal=pr.normal, face=pr.face, gap=gap,
                depth=jnp.max(depth, initial=0.0), tips=pose.tips, qpos=pose.qpos, wrist=wrist)
     return penalty, valid, aux
@@ -207,7 +204,7 @@ def _rotation_between(a, b):
     """Rotation matrix taking unit vector a to unit vector b."""
     v = np.cross(a, b)
     c = float(np.dot(a, b))
-    if c < -1 + 1e-12:
+    if c < -1 + defaults.ANTIPARALLEL_TOL:
         # Opposite: rotate by pi about any axis orthogonal to a.
         axis = np.cross(a, np.eye(3)[int(np.argmin(np.abs(a)))])
         axis /= np.linalg.norm(axis)
@@ -243,8 +240,9 @@ def initial_configurations(prepared, hand: Hand, num_seeds: int, seed: int):
         to_c = c - pts[s]
         dist = np.linalg.norm(to_c)
         a = n_in[s] + (to_c / dist if dist > 0 else 0.0)
-        a = a / np.linalg.norm(a) if np.linalg.norm(a) > 1e-9 else n_in[s]
-        g = pts[s] + a * rng.uniform(lo_d, hi_d) * max(dist, 1e-3 * prepared.size)
+        a = a / np.linalg.norm(a) if np.linalg.norm(a) > defaults.INIT_APPROACH_MIN else n_in[s]
+        reach = max(dist, defaults.INIT_DEPTH_MIN_REL * prepared.size)
+        g = pts[s] + a * rng.uniform(lo_d, hi_d) * reach
         R = _axis_angle(a, rng.uniform(0, 2 * np.pi)) @ _rotation_between(hand.approach, a)
         pos[s] = g - R @ hand.palm_point
         quat[s] = mat_to_quat(R)
@@ -278,8 +276,8 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
               schedule: Union[str, Callable, None] = "cosine",
               optimizer: Optional[optax.GradientTransformation] = None,
               contact_weight: float = 1.0, penetration_weight: float = 1.0,
-              limit_weight: float = 1.0, contact_tol: float = CONTACT_TOL_REL,
-              penetration_tol: float = PENETRATION_TOL_REL,
+              limit_weight: float = 1.0, contact_tol: float = defaults.CONTACT_TOL_REL,
+              penetration_tol: float = defaults.PENETRATION_TOL_REL,
               sdf_resolution: int = surface_lib.SDF_RESOLUTION, sdf_grid=None,
               restarts: int = RESTARTS, init=None,
               config: Optional[Config] = None, time_budget: Optional[float] = None,
