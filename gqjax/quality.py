@@ -250,10 +250,17 @@ def _assemble(dist, hull, tols, task) -> Solution:
     weights = jnp.where(fc_path, hull.weights, dist.weights)
 
     tol_abs = gap_tol(tols, lower)
-    converged = jnp.where(inside, hull.converged | (upper - lower <= tol_abs),
-                          dist.converged | dist.stalled | (upper - lower <= tol_abs))
+    closed = upper - lower <= tol_abs
+    # A distance phase that stalls (its next support point is already in the
+    # corral, or |x| stops decreasing) leaves x optimal only to the rounding
+    # of the corral solve: |x| is then accurate to second order, but the gap
+    # to h_W(-x/|x|) is first order and can stay open (float32: up to ~300
+    # ulps of S).  Such a row keeps its valid bounds and is flagged
+    # DEGENERATE, like a stalled hull growth, instead of CONVERGED.
+    stall_open = ~inside & dist.stalled & ~dist.converged & ~closed
+    converged = jnp.where(inside, hull.converged | closed, (dist.converged | closed) & ~stall_open)
     nfc = lower <= 0
-    degenerate = inside & (hull.degenerate | hull.flat)
+    degenerate = (inside & (hull.degenerate | hull.flat)) | stall_open
     max_it = ~converged & ~hull.capacity & ~degenerate
     status = (jnp.where(converged, int(Status.CONVERGED), 0)
               | jnp.where(nfc, int(Status.NOT_FORCE_CLOSURE), 0)
