@@ -53,6 +53,10 @@ case "$STAGE" in
     run ows 110 python3 "$R/benchmarks/bench_ows.py"
     run planner 130 python3 "$R/benchmarks/bench_planner.py" --no-contacts --budget 110
     ;;
+  T)  # engine targets only, for a call of about 6 minutes
+    run engine 300 python3 "$R/benchmarks/bench_engine.py" --only l1_m4_k8 exact_l1_m4 exact_linf_m5 \
+        --batch 65536 --repeats 2 --pool 16 --name engine
+    ;;
   B)
     run planner 230 python3 "$R/benchmarks/bench_planner.py" --no-contacts
     run validate 230 python3 "$R/benchmarks/bench_validate.py"

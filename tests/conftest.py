@@ -5,12 +5,30 @@ made at 1e-9; float32 tests pass float32 arrays explicitly (the engine follows
 the input dtype).
 """
 
+import os
 from pathlib import Path
 
 import jax
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+
+# The solver's CPU compile (15-20 s a program) dominates the suite.  Test
+# modules, xdist workers and CLI subprocesses compile the same programs again
+# (modules free theirs, below), so a persistent compilation cache shared by the
+# whole run turns each repeat into a disk load.  It lives under pytest's cache
+# folder of the checkout, so a fresh clone starts empty; the environment
+# variables carry it into subprocesses.
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR",
+    str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax-compilation"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                  float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+jax.config.update("jax_persistent_cache_min_entry_size_bytes",
+                  int(os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"]))
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 
@@ -32,3 +50,15 @@ def _free_compiled_programs():
     """
     yield
     jax.clear_caches()
+
+
+# Opt-in diagnostic: GQJAX_COMPILE_LOG=path appends "test<TAB>seconds" for
+# every XLA compile, to find which tests pay for which programs.
+if os.environ.get("GQJAX_COMPILE_LOG"):
+    def _log_compile(event, duration, **_):
+        if event == "/jax/core/compile/backend_compile_duration":
+            test = os.environ.get("PYTEST_CURRENT_TEST", "?").split(" ")[0]
+            with open(os.environ["GQJAX_COMPILE_LOG"], "a") as fh:
+                fh.write(f"{test}\t{duration:.2f}\n")
+
+    jax.monitoring.register_event_duration_secs_listener(_log_compile)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 
 import gqjax
@@ -58,11 +59,15 @@ def rel_err(value, ref, scale, floor=1e-3):
     return np.abs(value - ref) / np.maximum(np.abs(ref), floor * scale)
 
 
+# One compiled program per (m, k) instead of ~30 eager dispatches per grasp.
+_jit_wrench_sets = jax.jit(gqjax.contact_wrench_sets)
+
+
 def padded_wrench_sets(grasps, model_for):
     """Stack per-grasp L1 wrench sets of different sizes into (n, N, 6) + mask."""
     sets = []
     for (p, nrm), model in zip(grasps, model_for):
-        sets.append(np.asarray(gqjax.contact_wrench_sets(p, nrm, model), np.float64).reshape(-1, 6))
+        sets.append(np.asarray(_jit_wrench_sets(p, nrm, model), np.float64).reshape(-1, 6))
     nmax = max(len(s) for s in sets)
     W = np.zeros((len(sets), nmax, 6))
     mask = np.zeros((len(sets), nmax), bool)
