@@ -57,6 +57,10 @@ case "$STAGE" in
     run engine 300 python3 "$R/benchmarks/bench_engine.py" --only l1_m4_k8 exact_l1_m4 exact_linf_m5 \
         --batch 65536 --repeats 2 --pool 16 --name engine
     ;;
+  U)  # the two 10^6 targets only, for a call of under 3 minutes
+    run engine 150 python3 "$R/benchmarks/bench_engine.py" --only l1_m4_k8 exact_l1_m4 \
+        --batch 65536 --repeats 2 --pool 16 --name engine
+    ;;
   B)
     run planner 230 python3 "$R/benchmarks/bench_planner.py" --no-contacts
     run validate 230 python3 "$R/benchmarks/bench_validate.py"
