@@ -12,7 +12,9 @@ STAGE="${1:-A}"
 R="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 OUT="${OUT:-$R/benchmarks/results}"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
-if [ -d "$R/.whl" ] && ls "$R"/.whl/*.whl >/dev/null 2>&1; then
+# The engine-only stages need none of the carried wheels (mujoco, trimesh, ...).
+case "$STAGE" in T|U|E) NEED_WHEELS=0 ;; *) NEED_WHEELS=1 ;; esac
+if [ "$NEED_WHEELS" = 1 ] && [ -d "$R/.whl" ] && ls "$R"/.whl/*.whl >/dev/null 2>&1; then
   pip install -q --no-deps --target /tmp/gqjax_wheels "$R"/.whl/*.whl > "$OUT/wheels.log" 2>&1 \
     && echo "wheels installed" || { echo "wheel install failed"; tail -3 "$OUT/wheels.log"; }
   export PYTHONPATH="/tmp/gqjax_wheels${PYTHONPATH:+:$PYTHONPATH}"
