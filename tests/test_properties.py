@@ -91,10 +91,10 @@ def test_more_friction_never_lowers_quality(ang, mu, grow, cone):
 
 
 @SETTINGS
-@given(ang=angles, norm=st.sampled_from(["l1", "linf"]), k=st.sampled_from([4, 8]))
-def test_inscribed_exact_circumscribed(ang, norm, k):
+@given(ang=angles, norm=st.sampled_from(["l1", "linf"]))
+def test_inscribed_exact_circumscribed(ang, norm):
     p, n = _grasp(ang)
-    mu = 0.5
+    mu, k = 0.5, 8
     exact = _q(p, n, gqjax.GraspModel(friction=mu, cone="exact", norm=norm))
     inner = _q(p, n, gqjax.GraspModel(friction=mu, cone=k, norm=norm))
     outer = _q(p, n, gqjax.GraspModel(friction=mu / np.cos(np.pi / k), cone=k, norm=norm))

@@ -82,10 +82,10 @@ def test_jit_vmap_grad_float64(name):
     plain = jnp.stack([f(P[i], N[i]) for i in range(B)])
     assert plain.dtype == jnp.float64
 
+    # value_and_grad: one copy of the solver in the program, not two.
     @jax.jit
     def program(P, N):
-        vals = jax.vmap(f)(P, N)
-        gp, gn = jax.vmap(jax.grad(f, argnums=(0, 1)))(P, N)
+        vals, (gp, gn) = jax.vmap(jax.value_and_grad(f, argnums=(0, 1)))(P, N)
         return vals, gp, gn
 
     vals, gp, gn = program(P, N)
