@@ -33,8 +33,9 @@ class Status(enum.IntFlag):
 
     CONVERGED: ``upper - lower <= tol`` (for polytopes: the exact value).
     NOT_FORCE_CLOSURE: the value is <= 0 (origin outside W or on its boundary).
-    DEGENERATE: W is flat (lower-dimensional) or the hull became numerically
-      degenerate; the bounds returned are still valid.
+    DEGENERATE: W is flat (lower-dimensional), the hull became numerically
+      degenerate, or a phase stalled at rounding with its gap still open; the
+      bounds returned are still valid.
     MAX_ITERATIONS: the iteration limit stopped the solver before convergence.
     CAPACITY: a facet/vertex/horizon buffer overflowed; bounds still valid.
     INVALID_INPUT: NaN/inf, zero normal, non-positive friction or no contact;
@@ -257,8 +258,9 @@ def _assemble(dist, hull, tols, task) -> Solution:
     # to h_W(-x/|x|) is first order and can stay open (float32: up to ~300
     # ulps of S).  Such a row keeps its valid bounds and is flagged
     # DEGENERATE, like a stalled hull growth, instead of CONVERGED.
-    stall_open = ~inside & dist.stalled & ~dist.converged & ~closed
-    converged = jnp.where(inside, hull.converged | closed, (dist.converged | closed) & ~stall_open)
+    # (dist.stalled already excludes dist.converged.)
+    stall_open = ~inside & dist.stalled & ~closed
+    converged = jnp.where(inside, hull.converged, dist.converged) | closed
     nfc = lower <= 0
     degenerate = (inside & (hull.degenerate | hull.flat)) | stall_open
     max_it = ~converged & ~hull.capacity & ~degenerate
