@@ -1,14 +1,26 @@
-"""Tiny fixed-size linear algebra, unrolled for XLA.
+"""Tiny fixed-size linear algebra for the engine's 6-D simplices.
 
 The engine works on 6-D simplices: at most 7 points, 6 edge vectors.  Batched
 ``jnp.linalg`` calls on such sizes become one cuSOLVER/LAPACK call per step
-and break XLA's fusion of the surrounding elementwise work; unrolled modified
+and break XLA's fusion of the surrounding elementwise work; modified
 Gram-Schmidt (with one re-orthogonalisation pass, "twice is enough") stays
 inside the fused kernels and is accurate to a few ulps times the condition
 number, which Gram-matrix normal equations would square.
+
+The column loops are unrolled on accelerators, where a rolled loop inside the
+solver's step would launch kernels per column.  On CPU they stay rolled
+(``lax.fori_loop``): the arithmetic is the same (identical values in
+tests/test_linalg_small.py and on the engine), the unrolled copies were 40% of
+a solver program's operations, and XLA's CPU compile of the solver drops by
+22-27% (64 sphere grasps, m=4: L1 k=8 13.0 s against 16.6 s, exact L1 26 s
+against 36 s, on the 2-core dev box) while its CPU run time grows by 8-15%
+(0.42 s against 0.37 s; 11.0 s against 10.1 s).  CPU is where the tests run
+and compile dominates there; ``unroll`` overrides the choice.
 """
 
 from __future__ import annotations
+
+from typing import Optional
 
 import jax
 import jax.numpy as jnp
@@ -38,23 +50,39 @@ def vecmat(c: jax.Array, m: jax.Array) -> jax.Array:
     return jnp.sum(c[..., :, None] * m, axis=-2)
 
 
-def masked_gram_schmidt(cols: jax.Array, mask: jax.Array, tiny: jax.Array):
+def _loop(n: int, body, init, unroll: Optional[bool]):
+    """``fori_loop(0, n, body, init)``, unrolled on accelerators (see module doc)."""
+    def unrolled(carry):
+        for i in range(n):
+            carry = body(i, carry)
+        return carry
+
+    def rolled(carry):
+        return jax.lax.fori_loop(0, n, body, carry)
+
+    if unroll is not None:
+        return unrolled(init) if unroll else rolled(init)
+    return jax.lax.platform_dependent(init, cpu=rolled, default=unrolled)
+
+
+def masked_gram_schmidt(cols: jax.Array, mask: jax.Array, tiny: jax.Array,
+                        unroll: Optional[bool] = None):
     """Orthonormalise the masked columns, in order.
 
     Args:
       cols: (K, d) vectors (rows here, "columns" in the maths).
       mask: (K,) bool; unmasked rows give zero basis vectors.
       tiny: scalar; a row whose residual norm is below it counts as dependent.
+      unroll: unroll the column loop (default: on accelerators, not on CPU).
     Returns:
       ``(q, r, ok)``: (K, d) orthonormal rows (zero where unused or
       dependent), (K, K) upper-triangular ``r`` with ``cols[j] = sum_i r[i, j]
       q[i]`` for used rows, and (K,) bool rows that were independent.
     """
     k_max = cols.shape[0]
-    q = jnp.zeros_like(cols)
-    r = jnp.zeros((k_max, k_max), cols.dtype)
-    ok = jnp.zeros((k_max,), bool)
-    for j in range(k_max):
+
+    def column(j, carry):
+        q, r, ok = carry
         v = cols[j]
         coef = jnp.zeros((k_max,), cols.dtype)
         for _ in range(2):
@@ -68,18 +96,28 @@ def masked_gram_schmidt(cols: jax.Array, mask: jax.Array, tiny: jax.Array):
         col = jnp.where(mask[j], coef.at[j].set(jnp.where(good, nv, 0.0)), 0.0)
         r = r.at[:, j].set(col)
         ok = ok.at[j].set(good)
-    return q, r, ok
+        return q, r, ok
+
+    init = (jnp.zeros_like(cols), jnp.zeros((k_max, k_max), cols.dtype),
+            jnp.zeros((k_max,), bool))
+    return _loop(k_max, column, init, unroll)
 
 
-def back_substitute(r: jax.Array, b: jax.Array, ok: jax.Array) -> jax.Array:
-    """Solve ``r x = b`` for upper-triangular ``r``, rows outside ``ok`` set to 0."""
+def back_substitute(r: jax.Array, b: jax.Array, ok: jax.Array,
+                    unroll: Optional[bool] = None) -> jax.Array:
+    """Solve ``r x = b`` for upper-triangular ``r``, rows outside ``ok`` set to 0.
+
+    ``unroll`` as in :func:`masked_gram_schmidt`.
+    """
     k_max = r.shape[0]
-    x = jnp.zeros_like(b)
-    for j in range(k_max - 1, -1, -1):
+
+    def row(i, x):
+        j = k_max - 1 - i
         s = b[j] - dot(r[j], x)
         d = r[j, j]
-        x = x.at[j].set(jnp.where(ok[j], s / jnp.where(ok[j], d, 1.0), 0.0))
-    return x
+        return x.at[j].set(jnp.where(ok[j], s / jnp.where(ok[j], d, 1.0), 0.0))
+
+    return _loop(k_max, row, jnp.zeros_like(b), unroll)
 
 
 def affine_min_norm(points: jax.Array, mask: jax.Array, tiny: jax.Array):

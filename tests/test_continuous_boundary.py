@@ -301,6 +301,8 @@ def test_correct_value_sits_below_the_product_model_and_inside_qhull_bracket():
     # The correct value (exact cone, norm "linf": unit normal force per finger)
     # against the paper's pieces.  Inclusions W_linf c W_linf0 c W_prod give
     # Q_linf <= Q(W_prod); inscribed / circumscribed m-pyramids bracket Q_linf.
+    import jax
+
     import gqjax
 
     # Up to 4 contacts: Qhull-m's explicit Minkowski sum has 8**m points,
@@ -308,8 +310,12 @@ def test_correct_value_sits_below_the_product_model_and_inside_qhull_bracket():
     grasps = [_equatorial(), (_TILTED_P, _TILTED_N), _random_grasp(seed=1),
               _random_grasp(seed=2, m=4, tilt=0.1)]
     P, N, M = _padded(grasps)
-    q = gqjax.ferrari_canny(P, N, gqjax.GraspModel(friction=MU, cone="exact", norm="linf"),
-                            mask=M, tol=1e-4)
+    # Under jit the driver solves once: the symmetric equatorial grasp
+    # overflows the default buffers (CAPACITY, certified bounds 2.6% apart)
+    # and is not re-solved in two larger programs; its bounds are what the
+    # bracket below checks.
+    model = gqjax.GraspModel(friction=MU, cone="exact", norm="linf")
+    q = jax.jit(lambda p, n, m: gqjax.ferrari_canny(p, n, model, mask=m, tol=1e-4))(P, N, M)
     lower, upper = np.asarray(q.lower), np.asarray(q.upper)
     assert np.all(np.isfinite(lower)) and np.all(lower <= upper)
     fc = 0

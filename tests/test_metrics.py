@@ -86,9 +86,9 @@ def _random_l1_sets(seed, count):
     return padded_wrench_sets(grasps, models)
 
 
-# 512 sets: a power of two, so the driver pads nothing and the float64 tests
+# 256 sets: a power of two, so the driver pads nothing and the float64 tests
 # share one compiled program and one engine run.
-N_SETS = 512
+N_SETS = 256
 
 
 @pytest.fixture(scope="module")
@@ -115,9 +115,9 @@ def test_point_sets_match_cpp_reference_float64(l1_sets):
 
 
 def test_point_sets_match_scipy_qhull(l1_sets):
-    # scipy's full hull is the slow baseline: its first 160 sets.
+    # scipy's full hull is the slow baseline: its first 128 sets.
     W, mask, sets, refs, q = l1_sets
-    n = 160
+    n = 128
     qh = np.array([reference.qhull_quality(s).value for s in sets[:n]])
     sub = type(q)(*[np.asarray(x)[:n] for x in q])
     _check_certified(sub, qh, point_scale(W[:n], mask[:n]), F64_TOL)
@@ -154,7 +154,7 @@ def test_point_sets_float32(l1_sets):
 def test_ferrari_canny_contacts_equal_point_sets():
     """The contact path (support over rims) equals conv of the primitive wrenches."""
     rng = np.random.default_rng(1)
-    p, n = box_grasps(rng, 64, 4)
+    p, n = box_grasps(rng, 16, 4)      # the suite's shared m=4, k=8, 16-grasp program
     model = gqjax.GraspModel(friction=0.5, cone=8, torque_scale=1 / 0.11)
     q = gqjax.ferrari_canny(p, n, model)
     sets = np.stack([np.asarray(gqjax.contact_wrench_sets(a, b, model)).reshape(-1, 6)
@@ -194,35 +194,46 @@ def test_minkowski_norms_match_reference(norm):
     assert rel_err(qc.value, np.asarray(refs)[idx], scale[idx]).max() <= F64_TOL
 
 
+# Exact linf/linf0 cones (Minkowski sums of 4 smooth sets) need about 1e4
+# facets and 2e3-facet horizons at the default float64 tolerance; with the
+# default buffers ~40% of these grasps overflow and the driver re-solves them
+# in a second, larger program.  One buffer size for every norm keeps the
+# sandwich at one exact-cone program per norm.
+SANDWICH_CONFIG = gqjax.Config(capacity=10240, horizon=2048, visible=2048)
+
+
 @pytest.mark.parametrize("norm", ["l1", "linf", "linf0"])
 def test_exact_cone_pyramid_sandwich(norm):
-    """inscribed 64-pyramid <= lower <= exact <= upper <= circumscribed 64-pyramid."""
+    """inscribed 16-pyramid <= lower <= exact <= upper <= circumscribed 16-pyramid."""
     rng = np.random.default_rng(3)
-    p, n = sphere_grasps(rng, 24, 4)
-    mu, k = 0.5, 64
+    p, n = sphere_grasps(rng, 16, 4)
+    mu, k = 0.5, 16
     exact = gqjax.ferrari_canny(p, n, gqjax.GraspModel(friction=mu, cone="exact", norm=norm),
-                                tol=1e-7)
+                                config=SANDWICH_CONFIG)
     inner = gqjax.ferrari_canny(p, n, gqjax.GraspModel(friction=mu, cone=k, norm=norm))
     outer = gqjax.ferrari_canny(p, n, gqjax.GraspModel(friction=mu / np.cos(np.pi / k), cone=k,
                                                        norm=norm))
     slack = 1e-9 * wrench_scale(p, n, gqjax.GraspModel(friction=mu))
     ok = np.asarray(exact.status) & Status.CONVERGED
-    # Exact-cone grasps whose growth stalls are DEGENERATE (5 of 48 for l1 in
-    # CI, before the sample shrank to 24); their certified bounds are checked
-    # below all the same.
+    # Exact-cone grasps whose growth stalls are DEGENERATE (1 of these 16 for
+    # linf); their certified bounds are checked below all the same.
     assert ok.mean() > 0.85
     lo, up = np.asarray(exact.lower), np.asarray(exact.upper)
     assert np.all(lo <= up + slack)
     # The pyramids are polytopes, solved exactly unless one of their coned
-    # facets is degenerate (then DEGENERATE with certified bounds; 2 of these
-    # 24 circumscribed k=64 pyramids): the sandwich uses their certified
-    # bounds, inner.lower <= Q_inner and Q_outer <= outer.upper.
+    # facets is degenerate (then DEGENERATE with certified bounds): on the
+    # converged exact rows the sandwich uses their certified bounds,
+    # inner.lower <= Q_inner and Q_outer <= outer.upper.
     assert np.all((lo >= np.asarray(inner.lower) - slack)[ok > 0])
     assert np.all((up <= np.asarray(outer.upper) + slack)[ok > 0])
     for pyramid in (inner, outer):
         assert (np.asarray(pyramid.status) & Status.CONVERGED).mean() > 0.85
-    # The sandwich is informative: most grasps' brackets are tight.
+    # The sandwich is informative: the exact brackets are tight, and the
+    # pyramids (1/cos(pi/16) = 1.02 apart in friction) pin Q to a few percent.
     assert np.median(up - lo) <= 1e-6
+    away = np.abs(lo) > 1e-3           # either sign: Q < 0 is minus a distance
+    width = (np.asarray(outer.upper) - np.asarray(inner.lower))[away] / np.abs(lo[away])
+    assert away.sum() >= 8 and np.all(width >= -1e-9) and np.median(width) < 0.1, width
 
 
 def test_bad_rows_do_not_change_the_others():

@@ -81,7 +81,7 @@ def test_contact_order_does_not_matter(ang, perm):
 
 @SETTINGS
 @given(ang=angles, mu=st.floats(0.05, 1.0), grow=st.floats(1.01, 3.0),
-       cone=st.sampled_from(["exact", 6]))
+       cone=st.sampled_from(["exact", 8]))
 def test_more_friction_never_lowers_quality(ang, mu, grow, cone):
     p, n = _grasp(ang)
     lo = _q(p, n, gqjax.GraspModel(friction=mu, cone=cone))

@@ -19,7 +19,9 @@ from gqjax import registry
 from helpers import sphere_grasps
 
 SPECS = registry.metrics()
-MODEL = gqjax.GraspModel(friction=0.6, cone=6, norm="l1")
+# cone=8 at one grasp: the plain ferrari_canny call shares its program with
+# the property tests.
+MODEL = gqjax.GraspModel(friction=0.6, cone=8, norm="l1")
 B, M = 3, 4
 
 
