@@ -7,6 +7,8 @@ compilations.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -390,16 +392,21 @@ def _fd(f, x, d, eps=1e-6):
 def test_gradients_match_finite_differences(cone, norm):
     rng = np.random.default_rng(10)
     model = gqjax.GraspModel(friction=0.5, cone=cone, norm=norm)
-    tol = 1e-11 if cone == "exact" else None
+    # Exact cones at tol 1e-11 overflow the default buffers on about a third of
+    # these grasps; buffers sized for them keep the concrete calls (which
+    # would re-solve in a larger program) and the traced gradient (which
+    # would not) on the same converged solve.
+    config = (dataclasses.replace(SANDWICH_CONFIG, tol=1e-11) if cone == "exact"
+              else gqjax.Config())
     checked = 0
     for _ in range(6):
         p, n = sphere_grasps(rng, 1, 4)
         p, n = jnp.asarray(p[0]), jnp.asarray(n[0])
 
         def value(pp, nn, mu):
-            return gqjax.ferrari_canny(pp, nn, model.replace(friction=mu), tol=tol).value
+            return gqjax.ferrari_canny(pp, nn, model.replace(friction=mu), config=config).value
 
-        q = gqjax.ferrari_canny(p, n, model, tol=tol)
+        q = gqjax.ferrari_canny(p, n, model, config=config)
         if not (int(q.status) & Status.CONVERGED):
             continue
         gp, gn, gm = jax.grad(value, argnums=(0, 1, 2))(p, n, 0.5)
