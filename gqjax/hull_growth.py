@@ -488,10 +488,8 @@ def hull_growth_batched(oracles, dist, tols: HullTolerances, sizes: HullSizes,
     # The result buffer starts as "skipped" rows: not inside, not converged.
     # Only finalize's output structure is needed here: eval_shape traces it
     # without putting another copy of finalize into the program.
-    first = jnp.zeros((1,), jnp.int32)
     template = jax.eval_shape(
-        jax.vmap(lambda s_, f_, b_, t_: finalize(s_, f_, b_, t_, task)),
-        _take(st, first), flat[:1], jnp.ones((1,), bool), _take(lane_tol, first))
+        jax.vmap(lambda s_, f_, b_, t_: finalize(s_, f_, b_, t_, task)), st, flat, bad, lane_tol)
     results = jax.tree_util.tree_map(
         lambda a: jnp.zeros((N,) + a.shape[1:], a.dtype), template)
     results = results._replace(lower=jnp.full((N,), jnp.inf, results.lower.dtype),

@@ -10,11 +10,10 @@ number, which Gram-matrix normal equations would square.
 The column loops are unrolled on accelerators, where a rolled loop inside the
 solver's step would launch kernels per column.  On CPU they stay rolled
 (``lax.fori_loop``): the arithmetic is the same (equal values in
-tests/test_linalg_small.py and benchmarks/bench_loop_form.py), the unrolled
-copies were 40% of a solver program's operations, and XLA's CPU compile of
-the solver is 11-18% shorter while its CPU run time is ~12% longer
-(benchmarks/results/loop_form.json: 64 sphere grasps, m=4, L1 k=8 and exact
-L1, on the 2-core dev box).  CPU is where the tests run, and compile
+tests/test_linalg_small.py and benchmarks/bench_loop_form.py), and XLA's
+CPU compile of the solver is 11-18% shorter while its CPU run time is ~12%
+longer (benchmarks/results/loop_form.json: 64 sphere grasps, m=4, L1 k=8
+and exact L1, on the 2-core dev box).  CPU is where the tests run, and compile
 dominates there; ``unroll`` overrides the choice.
 """
 

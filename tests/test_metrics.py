@@ -196,12 +196,12 @@ def test_minkowski_norms_match_reference(norm):
     assert rel_err(qc.value, np.asarray(refs)[idx], scale[idx]).max() <= F64_TOL
 
 
-# Exact linf/linf0 cones (Minkowski sums of 4 smooth sets) need about 1e4
-# facets and 2e3-facet horizons at the default float64 tolerance; with the
-# default buffers ~40% of these grasps overflow and the driver re-solves them
-# in a second, larger program.  One buffer size for every norm keeps the
-# sandwich at one exact-cone program per norm.
-SANDWICH_CONFIG = gqjax.Config(capacity=10240, horizon=2048, visible=2048)
+# Buffers for exact cones at tight tolerances.  With the defaults, 2-7 of 16
+# random m=4 exact grasps overflow at the float64 default tolerance (7 for
+# linf0), 3 of 16 for L1 at tol 1e-11 (benchmarks/results/capacity.json), and
+# the driver re-solves those rows in a second, larger program.  With these
+# buffers none overflow at the default tolerance (1 of 16 at 1e-11).
+EXACT_BUFFERS = gqjax.Config(capacity=10240, horizon=2048, visible=2048)
 
 
 @pytest.mark.parametrize("norm", ["l1", "linf", "linf0"])
@@ -211,7 +211,7 @@ def test_exact_cone_pyramid_sandwich(norm):
     p, n = sphere_grasps(rng, 16, 4)
     mu, k = 0.5, 16
     exact = gqjax.ferrari_canny(p, n, gqjax.GraspModel(friction=mu, cone="exact", norm=norm),
-                                config=SANDWICH_CONFIG)
+                                config=EXACT_BUFFERS)
     inner = gqjax.ferrari_canny(p, n, gqjax.GraspModel(friction=mu, cone=k, norm=norm))
     outer = gqjax.ferrari_canny(p, n, gqjax.GraspModel(friction=mu / np.cos(np.pi / k), cone=k,
                                                        norm=norm))
@@ -392,11 +392,11 @@ def _fd(f, x, d, eps=1e-6):
 def test_gradients_match_finite_differences(cone, norm):
     rng = np.random.default_rng(10)
     model = gqjax.GraspModel(friction=0.5, cone=cone, norm=norm)
-    # Exact cones at tol 1e-11 overflow the default buffers on about a third of
-    # these grasps; buffers sized for them keep the concrete calls (which
-    # would re-solve in a larger program) and the traced gradient (which
-    # would not) on the same converged solve.
-    config = (dataclasses.replace(SANDWICH_CONFIG, tol=1e-11) if cone == "exact"
+    # Exact cones at tol 1e-11 overflow the default buffers often (see
+    # EXACT_BUFFERS); larger buffers spare the concrete calls a re-solve in a
+    # second program and let the traced gradient (which never re-solves) use
+    # the same converged solve as the value.
+    config = (dataclasses.replace(EXACT_BUFFERS, tol=1e-11) if cone == "exact"
               else gqjax.Config())
     checked = 0
     for _ in range(6):
