@@ -75,10 +75,19 @@ HORIZON_MIN = 32
 # iteration count instead of its slowest grasp.  A chunk of N grasps uses
 # N // LANE_DIVISOR lanes (at least LANES_MIN, at most LANES_MAX): enough
 # independent work to fill a GPU, few enough that each lane serves several
-# grasps.  Small batches (CPU tests) get one lane per grasp.
+# grasps.  Small batches get one lane per grasp.
 LANE_DIVISOR = 8
 LANES_MIN = 256
 LANES_MAX = 1 << 15
+# A CPU gains little from many lanes (they share a few SIMD units), while
+# every lane pays each step until the slowest grasp of its round is done, so
+# CPUs get far fewer: N // CPU_LANE_DIVISOR, at least CPU_LANES_MIN.
+# benchmarks/bench_lanes.py on the 2-core dev box (float64): 256 random L1
+# point sets (up to 192 points) run in 2.7 s on the CPU default (16 lanes)
+# against 8.1 s on 256 (the accelerator rule's count); 1024 sphere grasps
+# (m=4, k=8) in 3.2 s on 64 lanes against 4.9 s on 256.
+CPU_LANE_DIVISOR = 16
+CPU_LANES_MIN = 16
 LANE_REFILL = 4
 # Retries of CAPACITY rows with larger buffers (concrete inputs only).
 CAPACITY_GROWTH = 4
@@ -126,8 +135,11 @@ def facet_capacity(max_iters: int) -> int:
     return max(FACETS_MIN, 7 + FACETS_PER_ITER * int(max_iters))
 
 
-def lane_count(n: int) -> int:
-    """Hull-growth lanes for a chunk of ``n`` grasps."""
+def lane_count(n: int, platform: str = "gpu") -> int:
+    """Hull-growth lanes for a chunk of ``n`` grasps on ``platform``
+    (``jax.default_backend()``: "cpu", "gpu", "tpu", ...)."""
+    if platform == "cpu":
+        return int(min(n, max(CPU_LANES_MIN, n // CPU_LANE_DIVISOR), LANES_MAX))
     if n <= LANES_MIN:
         return int(n)
     return int(min(max(LANES_MIN, n // LANE_DIVISOR), LANES_MAX))

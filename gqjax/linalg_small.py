@@ -59,9 +59,14 @@ def _loop(n: int, body, init, unroll: Optional[bool]):
     def rolled(carry):
         return jax.lax.fori_loop(0, n, body, carry)
 
-    if unroll is not None:
-        return unrolled(init) if unroll else rolled(init)
-    return jax.lax.platform_dependent(init, cpu=rolled, default=unrolled)
+    if unroll is None:
+        # Chosen at trace time from the default backend rather than with
+        # ``lax.platform_dependent``: that traces and vmaps both forms (the
+        # unrolled one was a third of the solver's jaxpr) only to drop one
+        # at lowering.  A program placed on a non-default device gets the
+        # default device's form, which is equally correct.
+        unroll = jax.default_backend() != "cpu"
+    return unrolled(init) if unroll else rolled(init)
 
 
 def masked_gram_schmidt(cols: jax.Array, mask: jax.Array, tiny: jax.Array,

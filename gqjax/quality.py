@@ -93,7 +93,8 @@ class Config:
         ``capacity``, capped at 512).
       visible: most facets one insertion may delete (default: ``horizon``).
       lanes: parallel hull-growth lanes per chunk (default
-        :func:`gqjax.defaults.lane_count` of the chunk size).
+        :func:`gqjax.defaults.lane_count` of the chunk size and the
+        default backend).
     """
 
     tol: Optional[float] = None
@@ -221,7 +222,7 @@ def _solve_local(oracles, rc: ResolvedConfig, task) -> Solution:
     # Rows settled by the distance phase start their hull loop done.
     n = dist.inside.shape[0]
     hull = hull_growth_batched(oracles, dist, tols, rc.sizes(), task=task, skip=~dist.inside,
-                               lanes=rc.lanes or defaults.lane_count(n),
+                               lanes=rc.lanes or defaults.lane_count(n, jax.default_backend()),
                                refill_every=defaults.LANE_REFILL)
     return jax.vmap(lambda d, h, t: _assemble(d, h, t, task))(dist, hull, tols)
 

@@ -6,10 +6,40 @@ the input dtype).
 """
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
-import jax
-import pytest
+# XLA's CPU compile of the solver dominates this suite.  Its MLIR fusion
+# emitters (the default codegen since JAX ~0.6) take about twice as long on
+# one core as the older elemental emitters: 17.7 s against 9.5 s for the
+# m=4, k=8 16-grasp program, 34.6 s against 21.7 s for exact L1, with equal
+# values and statuses and run times within 10% (2-core dev box, JAX 0.10.2).
+# So the tests use the elemental emitters.  An XLA that no longer knows the
+# flag would abort on it, hence the probe in a subprocess; the outcome is
+# passed on through XLA_FLAGS to xdist workers and CLI subprocesses.
+# GQJAX_TEST_XLA_DEFAULTS=1 runs the suite on XLA's default codegen.
+_FAST_COMPILE_FLAG = "--xla_cpu_use_fusion_emitters=false"
+
+
+def _flag_is_known(flag: str) -> bool:
+    env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} {flag}".strip(),
+               JAX_PLATFORMS="cpu")
+    probe = "import jax.numpy as jnp; jnp.zeros(1).block_until_ready()"
+    try:
+        return subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
+                              timeout=120).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
+if (not os.environ.get("GQJAX_TEST_XLA_DEFAULTS")
+        and "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", "")
+        and _flag_is_known(_FAST_COMPILE_FLAG)):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_FAST_COMPILE_FLAG}".strip()
+
+import jax  # noqa: E402  (after XLA_FLAGS is final)
+import pytest  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

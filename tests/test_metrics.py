@@ -7,7 +7,6 @@ compilations.
 
 from __future__ import annotations
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -26,9 +25,13 @@ F32_TOL = 1e-4
 
 # Rim points of one contact are coplanar, so hull growth on a polytope can meet
 # a horizon ridge whose cone with the new point is degenerate; that row stops
-# with status DEGENERATE and an open but certified interval.  Measured on
-# these samples: about 1 row in 250.
-MAX_DEGENERATE_FRACTION = 0.01
+# with status DEGENERATE and an open but certified interval; distance phases
+# can stall the same way at the boundary.  Measured on the 256 float64 point
+# sets below with the CPU's default 16 lanes: 3 rows (one hull-growth stall,
+# row 11, and two boundary distance stalls).  On 256 lanes row 11 converges:
+# its ridge is decided by rounding, and the lane count changes the order of
+# XLA's reductions.
+MAX_DEGENERATE_FRACTION = 0.02
 
 
 # float32 at the force-closure boundary: the accuracy measure's floor,
@@ -196,12 +199,18 @@ def test_minkowski_norms_match_reference(norm):
     assert rel_err(qc.value, np.asarray(refs)[idx], scale[idx]).max() <= F64_TOL
 
 
-# Buffers for exact cones at tight tolerances.  With the defaults, 2-7 of 16
-# random m=4 exact grasps overflow at the float64 default tolerance (7 for
-# linf0), 3 of 16 for L1 at tol 1e-11 (benchmarks/results/capacity.json), and
-# the driver re-solves those rows in a second, larger program.  With these
-# buffers none overflow at the default tolerance (1 of 16 at 1e-11).
-EXACT_BUFFERS = gqjax.Config(capacity=10240, horizon=2048, visible=2048)
+# Buffers for exact cones.  With the defaults, 2-7 of 16 random m=4 exact
+# grasps overflow at the float64 default tolerance (7 for linf0;
+# benchmarks/results/capacity.json), and the driver re-solves those rows in a
+# second, larger program.  With these buffers none do: those grasps peak at
+# 8702 facets, 860 new and 654 deleted per insertion (linf0).  Every step
+# builds `horizon` candidate facets, so a horizon of 1024 rather than 2048
+# makes the sandwich's exact L1 solve 2.7x faster on CPU (8.0 s -> 2.9 s).
+EXACT_BUFFERS = gqjax.Config(capacity=10240, horizon=1024, visible=1024)
+# At tol 1e-11 those grasps peak at 10147 facets and 1186 new ones per
+# insertion; 2 of 16 overflow EXACT_BUFFERS, and 1 of 16 overflowed these
+# (bench_capacity.py as of commit 2fb9b2a, which used them).
+EXACT_BUFFERS_TIGHT = gqjax.Config(tol=1e-11, capacity=10240, horizon=2048, visible=2048)
 
 
 @pytest.mark.parametrize("norm", ["l1", "linf", "linf0"])
@@ -393,11 +402,10 @@ def test_gradients_match_finite_differences(cone, norm):
     rng = np.random.default_rng(10)
     model = gqjax.GraspModel(friction=0.5, cone=cone, norm=norm)
     # Exact cones at tol 1e-11 overflow the default buffers often (see
-    # EXACT_BUFFERS); larger buffers spare the concrete calls a re-solve in a
-    # second program and let the traced gradient (which never re-solves) use
-    # the same converged solve as the value.
-    config = (dataclasses.replace(EXACT_BUFFERS, tol=1e-11) if cone == "exact"
-              else gqjax.Config())
+    # EXACT_BUFFERS_TIGHT); larger buffers spare the concrete calls a re-solve
+    # in a second program and let the traced gradient (which never re-solves)
+    # use the same converged solve as the value.
+    config = EXACT_BUFFERS_TIGHT if cone == "exact" else gqjax.Config()
     checked = 0
     for _ in range(6):
         p, n = sphere_grasps(rng, 1, 4)
