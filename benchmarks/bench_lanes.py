@@ -121,8 +121,9 @@ def main(argv=None):
             "not_converged_rows": {k: int(np.sum((r["status"] & 1) == 0))
                                    for k, r in runs.items()},
             "max_converged_rel_difference": rel, "max_outside_interval_rel": outside}
+        default_label = f"default ({results[name]['default_lanes']})"
         for k, r in runs.items():
-            rows.append([name, k if k != "default" else f"default ({results[name]['default_lanes']})",
+            rows.append([name, default_label if k == "default" else k,
                          f"{r['median_s']:.3f}", f"{r['compile_s']:.1f}",
                          results[name]["not_converged_rows"][k]])
     env = common.environment()
@@ -130,7 +131,8 @@ def main(argv=None):
     print(common.table(rows, ["workload", "lanes", "run s", "compile s", "not converged"]))
     for name, r in results.items():
         print(f"{name}: converged rows agree to {r['max_converged_rel_difference']:.1e} "
-              f"relative; values outside another run's interval by {r['max_outside_interval_rel']:.1e}")
+              "relative; values outside another run's interval by "
+              f"{r['max_outside_interval_rel']:.1e}")
     payload = {"environment": env,
                "parameters": {"point_sets": n_sets, "grasps": n_grasps, "repeats": args.repeats,
                               "dtype": "float64", "platform": platform},

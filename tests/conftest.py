@@ -14,10 +14,11 @@ from pathlib import Path
 # emitters (XLA's default CPU codegen) take about 1.4-1.6x as long on one
 # core as the older elemental emitters: 17.0 s against 12.3 s for the m=4,
 # k=8 16-grasp program, 37.2 s against 23.8 s for exact L1, with the same
-# values and statuses and run times within 3% (benchmarks/bench_cpu_codegen.py,
-# 2-core dev box, JAX 0.10.2).  So the tests use the elemental emitters.  An XLA that no longer knows the
-# flag would abort on it, hence the probe in a subprocess; the outcome is
-# passed on through XLA_FLAGS to xdist workers and CLI subprocesses.
+# values and statuses and run times within 3%
+# (benchmarks/bench_cpu_codegen.py, 2-core dev box, JAX 0.10.2).  So the
+# tests use the elemental emitters.  An XLA that no longer knows the flag
+# would abort on it, hence the probe in a subprocess; the outcome is passed
+# on through XLA_FLAGS to xdist workers and CLI subprocesses.
 # GQJAX_TEST_XLA_DEFAULTS=1 runs the suite on XLA's default codegen.
 _FAST_COMPILE_FLAG = "--xla_cpu_use_fusion_emitters=false"
 
