@@ -23,7 +23,7 @@ if pip install --no-build-isolation --no-deps -q "$R" > "$OUT/pip.log" 2>&1; the
   echo "gqjax installed"
 else
   echo "gqjax build failed; using the source tree"; tail -5 "$OUT/pip.log"
-  export PYTHONPATH="$R:$PYTHONPATH"
+  export PYTHONPATH="$R${PYTHONPATH:+:$PYTHONPATH}"
 fi
 # The shared meshes (../shared beside the checkout) travel in .gl/meshes.
 if [ -d "$R/.gl/meshes" ] && [ ! -d "$R/../shared/meshes" ]; then
