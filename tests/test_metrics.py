@@ -205,7 +205,7 @@ def test_minkowski_norms_match_reference(norm):
 # second, larger program.  With these buffers none do: those grasps peak at
 # 8702 facets, 860 new and 654 deleted per insertion (linf0).  Every step
 # builds `horizon` candidate facets, so a horizon of 1024 rather than 2048
-# makes the sandwich's exact L1 solve 2.7x faster on CPU (8.0 s -> 2.9 s).
+# roughly halves the work of each step.
 EXACT_BUFFERS = gqjax.Config(capacity=10240, horizon=1024, visible=1024)
 # At tol 1e-11 those grasps peak at 10147 facets and 1186 new ones per
 # insertion; 2 of 16 overflow EXACT_BUFFERS, and 1 of 16 overflowed these
