@@ -109,12 +109,40 @@ def time_baselines(points, normals, model, n_single, pool_size):
     return out
 
 
-def run_workload(spec, args, rng):
+def distance_phase_fn(model, tol, B, m):
+    """A jitted ``(points, normals) -> iterations`` running only Wolfe's
+    distance phase on a float32 batch of ``B`` grasps of ``m`` contacts."""
     import jax
     import jax.numpy as jnp
 
     import gqjax
-    from gqjax import metrics, quality
+    from gqjax import distance, hull_growth, quality, support, wrench
+
+    cfg = gqjax.Config(tol=tol).resolve(jnp.float32, exact=not model.linearized,
+                                        generators=m * (model.edges if model.linearized else 0))
+
+    @jax.jit
+    def dist_only(p, n):
+        mask = jnp.ones((B, m), bool)
+        basis = jax.vmap(lambda a, b: wrench.contact_basis(a, b, model))(p, n)
+        rim = None
+        if model.linearized:
+            rim = jnp.broadcast_to(wrench.rim_coefficients(model, jnp.float32),
+                                   (B, model.edges, 4))
+        orc = support.ContactOracle(basis, rim, mask, model.norm)
+        tols = jax.vmap(lambda o: quality.tolerances(cfg, o.scale()))(orc)
+        d = jax.vmap(lambda o, t: distance.min_norm_point(
+            o, gap_tol=lambda v: hull_growth.gap_tol(t, v), zero_tol=t.round_tol,
+            dup_tol=t.dup_tol, max_iters=cfg.distance_iters))(orc, tols)
+        return d.iterations
+
+    return dist_only
+
+
+def run_workload(spec, args, rng):
+    import jax.numpy as jnp
+
+    import gqjax
 
     name, m, cone, norm, mu, tol = spec
     B = args.batch
@@ -142,28 +170,7 @@ def run_workload(spec, args, rng):
         "force_closure_fraction": float(np.mean(np.asarray(q.force_closure))),
     }
     # Distance phase alone: how much of the time is Wolfe's.
-    cfg = gqjax.Config(tol=tol).resolve(jnp.float32, exact=cone == "exact",
-                                        generators=m * (cone if cone != "exact" else 0))
-    mask = jnp.ones((B, m), bool)
-    mu_arr = jnp.full((B, m), mu, jnp.float32)
-
-    @jax.jit
-    def dist_only(p, n):
-        from gqjax import distance, hull_growth, support, wrench
-
-        basis = jax.vmap(lambda a, b: wrench.contact_basis(a, b, model))(p, n)
-        rim = None
-        if model.linearized:
-            rim = jnp.broadcast_to(wrench.rim_coefficients(model, jnp.float32),
-                                   (B, model.edges, 4))
-        orc = support.ContactOracle(basis, rim, mask, norm)
-        tols = jax.vmap(lambda o: quality.tolerances(cfg, o.scale()))(orc)
-        d = jax.vmap(lambda o, t: distance.min_norm_point(
-            o, gap_tol=lambda v: hull_growth.gap_tol(t, v), zero_tol=t.round_tol,
-            dup_tol=t.dup_tol, max_iters=cfg.distance_iters))(orc, tols)
-        return d.iterations
-
-    del mu_arr
+    dist_only = distance_phase_fn(model, tol, B, m)
     if B <= (args.chunk or B):
         res["distance_phase"] = common.time_call(lambda: dist_only(P, N), repeats=args.repeats)
     res["baselines"] = time_baselines(pts, nrm, model, args.qhull_grasps(m, cone),

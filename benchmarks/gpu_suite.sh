@@ -3,6 +3,7 @@
 #   bash benchmarks/gpu_suite.sh A   # engine (issue 3 targets) + OWS (issue 4)
 #   bash benchmarks/gpu_suite.sh B   # planner (issue 5) + MJX validation (issue 6)
 #   bash benchmarks/gpu_suite.sh S   # one short call: engine, OWS, planner
+#   bash benchmarks/gpu_suite.sh P   # profile of the engine's misses (issue 3)
 #   bash benchmarks/gpu_suite.sh C   # remaining engine workloads, seed 002, common grasp (issue 7)
 # Wheels for what the device image lacks (mujoco, mjx, trimesh, ...) are
 # carried in .whl/ and installed with --target; results go to $OUT and
@@ -13,16 +14,22 @@ R="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 OUT="${OUT:-$R/benchmarks/results}"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 # The engine-only stages need none of the carried wheels (mujoco, trimesh, ...).
-case "$STAGE" in T|U|E) NEED_WHEELS=0 ;; *) NEED_WHEELS=1 ;; esac
+case "$STAGE" in T|U|E|P) NEED_WHEELS=0 ;; *) NEED_WHEELS=1 ;; esac
 if [ "$NEED_WHEELS" = 1 ] && [ -d "$R/.whl" ] && ls "$R"/.whl/*.whl >/dev/null 2>&1; then
   pip install -q --no-deps --target /tmp/gqjax_wheels "$R"/.whl/*.whl > "$OUT/wheels.log" 2>&1 \
     && echo "wheels installed" || { echo "wheel install failed"; tail -3 "$OUT/wheels.log"; }
   export PYTHONPATH="/tmp/gqjax_wheels${PYTHONPATH:+:$PYTHONPATH}"
 fi
-if pip install --no-build-isolation --no-deps -q "$R" > "$OUT/pip.log" 2>&1; then
+# The image's pip may not import scikit-build-core; then the extension is
+# built with CMake straight into the source tree (the same CMakeLists.txt).
+if python3 -m pip install --no-build-isolation --no-deps -q "$R" > "$OUT/pip.log" 2>&1; then
   echo "gqjax installed"
 else
-  echo "gqjax build failed; using the source tree"; tail -5 "$OUT/pip.log"
+  echo "pip build failed; building the extension with cmake into the source tree"
+  tail -3 "$OUT/pip.log"
+  { cmake -S "$R" -B /tmp/gqjax_build -G Ninja -DPython_EXECUTABLE="$(command -v python3)" \
+      && cmake --build /tmp/gqjax_build && cp /tmp/gqjax_build/_reference_ext*.so "$R/gqjax/"; } \
+      > "$OUT/cmake.log" 2>&1 && echo "extension built in tree" || tail -5 "$OUT/cmake.log"
   export PYTHONPATH="$R${PYTHONPATH:+:$PYTHONPATH}"
 fi
 # The shared meshes (../shared beside the checkout) travel in .gl/meshes.
@@ -62,6 +69,12 @@ case "$STAGE" in
   U)  # the two 10^6 targets only, for a call of under 3 minutes
     run engine 150 python3 "$R/benchmarks/bench_engine.py" --only l1_m4_k8 exact_l1_m4 \
         --batch 65536 --repeats 2 --pool 16 --name engine
+    ;;
+  P)  # profile of the two 10^6 misses (lanes, buffers, device trace, batch size)
+    run profile_l1 200 python3 "$R/benchmarks/bench_engine_profile.py" --only l1_m4_k8 \
+        --batch 65536 --repeats 2 --batches 262144 1048576 --name engine_profile_l1
+    run profile_exact 300 python3 "$R/benchmarks/bench_engine_profile.py" --only exact_l1_m4 \
+        --batch 65536 --repeats 2 --name engine_profile_exact
     ;;
   B)
     run planner 230 python3 "$R/benchmarks/bench_planner.py" --no-contacts
