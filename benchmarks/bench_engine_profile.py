@@ -13,7 +13,9 @@ measures, in one process on one device:
 * a device trace of one raw call (``jax.profiler``, Perfetto JSON): number of
   kernels and device-to-host copies, the sum of kernel time against wall
   time (device busy fraction), and the kernels taking the most time;
-* optionally the public call at larger batches (``--batches``).
+* optionally the public call at larger batches (``--batches``), and the
+  public call with other settings (``--public-configs lanes=2048,horizon=256``),
+  CAPACITY re-solves included.
 
 Usage:
   python benchmarks/bench_engine_profile.py --quick       # CPU smoke run
@@ -149,8 +151,9 @@ def profile_workload(spec, args, rng) -> dict:
     res["public"] = {"timing": t, "grasps_per_s": B / t["median_s"]}
 
     variants = [("default", rc0)]
-    for f in args.lane_factors:
-        L = max(1, min(B, int(lanes0 * f)))
+    lanes = args.lanes or [int(lanes0 * f) for f in args.lane_factors]
+    for L in lanes:
+        L = max(1, min(B, int(L)))
         if L != lanes0:
             variants.append((f"lanes_{L}", rc0._replace(lanes=L)))
     if cone == "exact" and args.small_facets:
@@ -174,6 +177,18 @@ def profile_workload(spec, args, rng) -> dict:
               f"(compile {t['compile_s']:.1f} s)", flush=True)
         common.write_result(args.name, args.payload)
 
+    for text in args.public_configs:
+        cfg = gqjax.Config(tol=tol, **_parse_config(text))
+        t = common.time_call(lambda: gqjax.ferrari_canny(P, N, model, config=cfg).value,
+                             repeats=args.repeats)
+        rc = b.resolve(cfg)
+        res.setdefault("public_configs", {})[text] = {
+            "resolved": {"lanes": rc.lanes or lanes0, "facets": rc.facets,
+                         "horizon": rc.horizon, "visible": rc.visible},
+            "timing": t, "grasps_per_s": B / t["median_s"],
+            "raw_capacity_rows": _summary(raw(rc)())["capacity_rows"]}
+        print(f"  {name} public {text}: {B / t['median_s']:.3e} grasps/s", flush=True)
+        common.write_result(args.name, args.payload)
     dist_fn = bench_engine.distance_phase_fn(model, tol, B, m)
     res["distance_phase"] = common.time_call(lambda: dist_fn(P, N), repeats=args.repeats)
     for B2 in args.batches:
@@ -187,13 +202,27 @@ def profile_workload(spec, args, rng) -> dict:
     return res
 
 
+def _parse_config(text: str) -> dict:
+    """``"lanes=2048,horizon=256"`` -> Config keyword arguments (ints)."""
+    out = {}
+    for item in filter(None, text.split(",")):
+        key, _, value = item.partition("=")
+        out[key.strip()] = int(value)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="small CPU run")
     ap.add_argument("--batch", type=int, default=65536)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--only", nargs="*", default=["l1_m4_k8", "exact_l1_m4"])
-    ap.add_argument("--lane-factors", nargs="*", type=float, default=[0.25, 4.0])
+    ap.add_argument("--lane-factors", nargs="*", type=float, default=[0.25, 4.0],
+                    help="raw-program lane counts as multiples of the default")
+    ap.add_argument("--lanes", nargs="*", type=int, default=None,
+                    help="raw-program lane counts (overrides --lane-factors)")
+    ap.add_argument("--public-configs", nargs="*", default=[],
+                    help="also time the public call with these Config settings")
     ap.add_argument("--small-facets", type=int, default=1031,
                     help="facet buffer of the exact-cone variant (0: skip)")
     ap.add_argument("--batches", nargs="*", type=int, default=[],
@@ -208,7 +237,8 @@ def main(argv=None):
                               "engine_profile_" + env["device"].replace(" ", "_"))
     args.payload = {"benchmark": "engine profile (issue 3)", "environment": env,
                     "params": {"batch": args.batch, "repeats": args.repeats,
-                               "lane_factors": args.lane_factors,
+                               "lane_factors": args.lane_factors, "lanes": args.lanes,
+                               "public_configs": args.public_configs,
                                "small_facets": args.small_facets, "batches": args.batches,
                                "dtype": "float32"},
                     "workloads": []}

@@ -4,6 +4,7 @@
 #   bash benchmarks/gpu_suite.sh B   # planner (issue 5) + MJX validation (issue 6)
 #   bash benchmarks/gpu_suite.sh S   # one short call: engine, OWS, planner
 #   bash benchmarks/gpu_suite.sh P   # profile of the engine's misses (issue 3)
+#   bash benchmarks/gpu_suite.sh Q   # lane counts / exact-cone buffers (defaults' choice)
 #   bash benchmarks/gpu_suite.sh C   # remaining engine workloads, seed 002, common grasp (issue 7)
 # Wheels for what the device image lacks (mujoco, mjx, trimesh, ...) are
 # carried in .whl/ and installed with --target; results go to $OUT and
@@ -14,7 +15,7 @@ R="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 OUT="${OUT:-$R/benchmarks/results}"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 # The engine-only stages need none of the carried wheels (mujoco, trimesh, ...).
-case "$STAGE" in T|U|E|P) NEED_WHEELS=0 ;; *) NEED_WHEELS=1 ;; esac
+case "$STAGE" in T|U|E|P|Q) NEED_WHEELS=0 ;; *) NEED_WHEELS=1 ;; esac
 if [ "$NEED_WHEELS" = 1 ] && [ -d "$R/.whl" ] && ls "$R"/.whl/*.whl >/dev/null 2>&1; then
   pip install -q --no-deps --target /tmp/gqjax_wheels "$R"/.whl/*.whl > "$OUT/wheels.log" 2>&1 \
     && echo "wheels installed" || { echo "wheel install failed"; tail -3 "$OUT/wheels.log"; }
@@ -75,6 +76,20 @@ case "$STAGE" in
         --batch 65536 --repeats 2 --batches 262144 1048576 --name engine_profile_l1
     run profile_exact 300 python3 "$R/benchmarks/bench_engine_profile.py" --only exact_l1_m4 \
         --batch 65536 --repeats 2 --name engine_profile_exact
+    ;;
+  Q)  # lane counts and exact-cone buffers through the public call (defaults' choice)
+    PR="$R/benchmarks/bench_engine_profile.py"
+    run tune_l1 120 python3 "$PR" --only l1_m4_k8 --batch 65536 --repeats 2 --no-trace \
+        --lanes 512 1024 2048 4096 --name engine_tune_l1
+    run tune_l1_big 90 python3 "$PR" --only l1_m4_k8 --batch 262144 --repeats 2 --no-trace \
+        --lanes 2048 --public-configs lanes=2048 --name engine_tune_l1_262144
+    run tune_exact 220 python3 "$PR" --only exact_l1_m4 --batch 65536 --repeats 2 --no-trace \
+        --lanes 1024 2048 --small-facets 0 --public-configs lanes=2048 \
+        lanes=2048,horizon=256,visible=256 lanes=2048,horizon=128,visible=128 \
+        lanes=2048,capacity=1031,horizon=257,visible=257 --name engine_tune_exact
+    run tune_linf5 150 python3 "$PR" --only exact_linf_m5 --batch 65536 --repeats 2 --no-trace \
+        --lanes 2048 --small-facets 0 --public-configs lanes=2048,horizon=256,visible=256 \
+        --name engine_tune_linf5
     ;;
   B)
     run planner 230 python3 "$R/benchmarks/bench_planner.py" --no-contacts
