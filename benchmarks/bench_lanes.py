@@ -11,7 +11,7 @@ to 1e-9 relative, and every row's interval contains the others' values.  The
 persistent compilation cache is off.
 
 Usage:
-  python benchmarks/bench_lanes.py            # both workloads
+  python benchmarks/bench_lanes.py            # all three workloads
   python benchmarks/bench_lanes.py --quick    # 64 point sets, 256 grasps
 """
 
@@ -102,16 +102,22 @@ def main(argv=None):
     W, mask = random_point_sets(rng, n_sets)
     p, n = common.sphere_contacts(rng, n_grasps, 4)
     model = gqjax.GraspModel(0.5, cone=8)
+    pe, ne = common.sphere_contacts(rng, 16, 4)
+    exact = gqjax.GraspModel(0.5, cone="exact")
     platform = jax.default_backend()
     workloads = {
         f"{n_sets} L1 point sets (m=2..6, k=4..32)": (
             lambda cfg: gqjax.point_set_quality(W, mask=mask, config=cfg), n_sets),
         f"{n_grasps} sphere grasps, m=4, L1 k=8": (
             lambda cfg: gqjax.ferrari_canny(p, n, model, config=cfg), n_grasps),
+        # Exact cones: many iterations with a wide spread, on the test suite's
+        # batch size.
+        "16 sphere grasps, m=4, exact L1": (
+            lambda cfg: gqjax.ferrari_canny(pe, ne, exact, config=cfg), 16),
     }
     rows, results = [], {}
     for name, (call, size) in workloads.items():
-        counts = sorted({16, 64, 256, size} & set(range(1, size + 1)))
+        counts = sorted({4, 8, 16, 64, 256, size} & set(range(1, size + 1)))
         runs = sweep(call, [None] + counts, args.repeats)
         rel, outside = agreement(runs)
         results[name] = {

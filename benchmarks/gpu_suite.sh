@@ -5,6 +5,7 @@
 #   bash benchmarks/gpu_suite.sh S   # one short call: engine, OWS, planner
 #   bash benchmarks/gpu_suite.sh P   # profile of the engine's misses (issue 3)
 #   bash benchmarks/gpu_suite.sh Q   # lane counts / exact-cone buffers (defaults' choice)
+#   bash benchmarks/gpu_suite.sh R   # stage Q cut to about 4 minutes
 #   bash benchmarks/gpu_suite.sh C   # remaining engine workloads, seed 002, common grasp (issue 7)
 # Wheels for what the device image lacks (mujoco, mjx, trimesh, ...) are
 # carried in .whl/ and installed with --target; results go to $OUT and
@@ -15,7 +16,7 @@ R="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 OUT="${OUT:-$R/benchmarks/results}"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 # The engine-only stages need none of the carried wheels (mujoco, trimesh, ...).
-case "$STAGE" in T|U|E|P|Q) NEED_WHEELS=0 ;; *) NEED_WHEELS=1 ;; esac
+case "$STAGE" in T|U|E|P|Q|R) NEED_WHEELS=0 ;; *) NEED_WHEELS=1 ;; esac
 if [ "$NEED_WHEELS" = 1 ] && [ -d "$R/.whl" ] && ls "$R"/.whl/*.whl >/dev/null 2>&1; then
   pip install -q --no-deps --target /tmp/gqjax_wheels "$R"/.whl/*.whl > "$OUT/wheels.log" 2>&1 \
     && echo "wheels installed" || { echo "wheel install failed"; tail -3 "$OUT/wheels.log"; }
@@ -77,19 +78,28 @@ case "$STAGE" in
     run profile_exact 300 python3 "$R/benchmarks/bench_engine_profile.py" --only exact_l1_m4 \
         --batch 65536 --repeats 2 --name engine_profile_exact
     ;;
-  Q)  # lane counts and exact-cone buffers through the public call (defaults' choice)
+  Q)  # lane counts and exact-cone buffers through the public call (defaults' choice);
+      # 8192 lanes was the default at 65536 grasps before, 32768 at 262144
     PR="$R/benchmarks/bench_engine_profile.py"
-    run tune_l1 120 python3 "$PR" --only l1_m4_k8 --batch 65536 --repeats 2 --no-trace \
-        --lanes 512 1024 2048 4096 --name engine_tune_l1
-    run tune_l1_big 90 python3 "$PR" --only l1_m4_k8 --batch 262144 --repeats 2 --no-trace \
-        --lanes 2048 --public-configs lanes=2048 --name engine_tune_l1_262144
-    run tune_exact 220 python3 "$PR" --only exact_l1_m4 --batch 65536 --repeats 2 --no-trace \
-        --lanes 1024 2048 --small-facets 0 --public-configs lanes=2048 \
-        lanes=2048,horizon=256,visible=256 lanes=2048,horizon=128,visible=128 \
-        lanes=2048,capacity=1031,horizon=257,visible=257 --name engine_tune_exact
-    run tune_linf5 150 python3 "$PR" --only exact_linf_m5 --batch 65536 --repeats 2 --no-trace \
-        --lanes 2048 --small-facets 0 --public-configs lanes=2048,horizon=256,visible=256 \
+    run tune_l1 90 python3 "$PR" --only l1_m4_k8 --batch 65536 --repeats 2 --no-trace \
+        --lanes 512 1024 4096 8192 --name engine_tune_l1
+    run tune_l1_big 70 python3 "$PR" --only l1_m4_k8 --batch 262144 --repeats 2 --no-trace \
+        --lanes 8192 32768 --name engine_tune_l1_262144
+    run tune_exact 150 python3 "$PR" --only exact_l1_m4 --batch 65536 --repeats 2 --no-trace \
+        --lanes 8192 --small-facets 0 --public-configs lanes=8192 \
+        horizon=256,visible=256 horizon=128,visible=128 \
+        capacity=1031,horizon=257,visible=257 --name engine_tune_exact
+    run tune_linf5 90 python3 "$PR" --only exact_linf_m5 --batch 65536 --repeats 2 --no-trace \
+        --lanes 8192 --small-facets 0 --public-configs horizon=256,visible=256 \
         --name engine_tune_linf5
+    ;;
+  R)  # stage Q cut to about 4 minutes: the two 10^6 workloads
+    PR="$R/benchmarks/bench_engine_profile.py"
+    run tune_l1 80 python3 "$PR" --only l1_m4_k8 --batch 65536 --repeats 2 --no-trace \
+        --lanes 1024 8192 --name engine_tune_l1
+    run tune_exact 150 python3 "$PR" --only exact_l1_m4 --batch 65536 --repeats 2 --no-trace \
+        --lanes 8192 --small-facets 0 --public-configs lanes=8192 \
+        horizon=256,visible=256 capacity=1031,horizon=257,visible=257 --name engine_tune_exact
     ;;
   B)
     run planner 230 python3 "$R/benchmarks/bench_planner.py" --no-contacts

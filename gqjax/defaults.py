@@ -73,19 +73,25 @@ HORIZON_MIN = 32
 # Hull growth runs the grasps that need it on parallel "lanes", refilled from
 # a queue every LANE_REFILL steps, so a chunk's cost follows the mean
 # iteration count instead of its slowest grasp.  A chunk of N grasps uses
-# N // LANE_DIVISOR lanes (at least LANES_MIN, at most LANES_MAX): enough
-# independent work to fill a GPU, few enough that each lane serves several
-# grasps.  Small batches get one lane per grasp.
-LANE_DIVISOR = 8
+# N // LANE_DIVISOR lanes (at least LANES_MIN, at most LANES_MAX); small
+# batches get one lane per grasp.  Every lane pays each step over its full
+# buffers whether it is busy or idle, and the device trace shows the GPU
+# busy 90-97% of the time, so a step is bandwidth-bound, not launch-bound:
+# more lanes than that only add idle work.  On one H100 (float32, 65536 box
+# grasps, benchmarks/results/engine_profile_{l1,exact}.json), 2048 lanes beat
+# 8192 (the earlier N // 8) by 5% for L1 k=8 and 1.5x for exact L1, and
+# 32768 lanes lost 2.4x / 3.4x.
+LANE_DIVISOR = 32
 LANES_MIN = 256
-LANES_MAX = 1 << 15
+LANES_MAX = 2048
 # A CPU gains little from many lanes (they share a few SIMD units), while
 # every lane pays each step until the slowest grasp of its round is done, so
 # CPUs get far fewer: N // CPU_LANE_DIVISOR, at least CPU_LANES_MIN.
-# benchmarks/bench_lanes.py on the 2-core dev box (float64): 256 random L1
-# point sets (up to 192 points) run in 2.7 s on the CPU default (16 lanes)
-# against 8.1 s on 256 (the accelerator rule's count); 1024 sphere grasps
-# (m=4, k=8) in 3.2 s on 64 lanes against 4.9 s on 256.
+# benchmarks/bench_lanes.py on the 2-core dev box (float64, results/lanes.json):
+# 256 random L1 point sets (up to 192 points) run in 2.1 s on the CPU default
+# (16 lanes; 4-16 lanes are within 10%) against 9.5 s on 256, the
+# accelerator rule's count; 1024 sphere grasps (m=4, k=8) in 3.1 s on 64
+# lanes against 4.5 s on 256 (16 lanes: 2.4 s, 4 lanes: 4.4 s).
 CPU_LANE_DIVISOR = 16
 CPU_LANES_MIN = 16
 LANE_REFILL = 4

@@ -72,24 +72,46 @@ def shared_dir():
     return SHARED
 
 
+# Compiled programs are dropped after a test module only once a worker holds
+# this much memory: keeping every module's solver variants alive made a worker
+# grow past 5 GB on the 2-core CI box, while clearing after every module made
+# later modules trace and lower the shared programs again (seconds each; the
+# persistent cache below only saves the XLA compile).
+_CLEAR_ABOVE_BYTES = float(os.environ.get("GQJAX_TEST_CLEAR_CACHES_GB", "5")) * 2**30
+
+
+def _resident_bytes():
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return None   # unknown: clear, as if over the limit
+
+
 @pytest.fixture(autouse=True, scope="module")
-def _free_compiled_programs():
-    """Drop compiled programs after each test module.
-
-    Modules compile their own solver variants; keeping every one alive made
-    a worker grow past 5 GB on the 2-core CI box.
-    """
+def _free_compiled_programs(request):
+    """Drop compiled programs after a test module when memory runs high."""
     yield
-    jax.clear_caches()
+    rss = _resident_bytes()
+    if os.environ.get("GQJAX_COMPILE_LOG") and rss is not None:
+        with open(os.environ["GQJAX_COMPILE_LOG"], "a") as fh:
+            fh.write(f"{request.module.__name__}\t{rss / 2**30:.2f}\trss_gb\n")
+    if rss is None or rss > _CLEAR_ABOVE_BYTES:
+        jax.clear_caches()
 
 
-# Opt-in diagnostic: GQJAX_COMPILE_LOG=path appends "test<TAB>seconds" for
-# every XLA compile, to find which tests pay for which programs.
+# Opt-in diagnostic: GQJAX_COMPILE_LOG=path appends "test<TAB>seconds<TAB>kind"
+# for every trace, lowering and XLA compile (and each module's resident
+# memory), to find which tests pay for which programs.
 if os.environ.get("GQJAX_COMPILE_LOG"):
+    _LOGGED = {"/jax/core/compile/backend_compile_duration": "compile",
+               "/jax/core/compile/jaxpr_trace_duration": "trace",
+               "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower"}
+
     def _log_compile(event, duration, **_):
-        if event == "/jax/core/compile/backend_compile_duration":
+        if event in _LOGGED:
             test = os.environ.get("PYTEST_CURRENT_TEST", "?").split(" ")[0]
             with open(os.environ["GQJAX_COMPILE_LOG"], "a") as fh:
-                fh.write(f"{test}\t{duration:.2f}\n")
+                fh.write(f"{test}\t{duration:.2f}\t{_LOGGED[event]}\n")
 
     jax.monitoring.register_event_duration_secs_listener(_log_compile)

@@ -205,8 +205,11 @@ def test_minkowski_norms_match_reference(norm):
 # second, larger program.  With these buffers none do: those grasps peak at
 # 8702 facets, 860 new and 654 deleted per insertion (linf0).  Every step
 # builds `horizon` candidate facets, so a horizon of 1024 rather than 2048
-# roughly halves the work of each step.
-EXACT_BUFFERS = gqjax.Config(capacity=10240, horizon=1024, visible=1024)
+# roughly halves the work of each step.  Four lanes rather than one per grasp:
+# every lane pays each step until the slowest grasp of its round is done,
+# and these grasps need from ten to about a hundred insertions each; the
+# values are the same.
+EXACT_BUFFERS = gqjax.Config(capacity=10240, horizon=1024, visible=1024, lanes=4)
 # At tol 1e-11 those grasps peak at 10147 facets and 1186 new ones per
 # insertion; 2 of 16 overflow EXACT_BUFFERS, and 1 of 16 overflowed these
 # (bench_capacity.py as of commit 2fb9b2a, which used them).

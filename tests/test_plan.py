@@ -183,17 +183,27 @@ def test_distinct_grasps_rule():
 
 
 @pytest.fixture(scope="module")
-def hand_planned(obj):
-    pm, model = obj
+def hand_planned():
+    """The hand planner on the demo's object, model and shapes.
+
+    ``gqjax demo`` (configs/demo.yaml) plans with the three-finger hand on the
+    built-in cylinder; with 8 seeds, as test_cli's demo test runs it, its
+    compiled planner programs are these ones, so whichever test runs second
+    loads them from the persistent compilation cache instead of compiling
+    them again (about 20 s on the 2-core CI box).
+    """
+    mesh = S.builtin_object("cylinder")
+    pm = S.prepare_surface(mesh)
+    model = gqjax.GraspModel(friction=0.5, cone=8, norm="l1",
+                             torque_scale="radius").resolve(mesh, center="com")
     hand = hands.three_finger()
-    grid = pm.sdf_grid(resolution=24)
+    grid = pm.sdf_grid()
     r = plan_hand(pm, hand, model, num_seeds=SEEDS, steps=40, key=2, sdf_grid=grid)
-    return hand, grid, r
+    return pm, model, hand, grid, r
 
 
-def test_hand_planner_end_to_end(obj, hand_planned):
-    pm, _ = obj
-    hand, _, r = hand_planned
+def test_hand_planner_end_to_end(hand_planned):
+    pm, _, hand, _, r = hand_planned
     assert r.qpos.shape == (SEEDS, hand.mj_model.nq) and r.wrist_quat.shape == (SEEDS, 4)
     np.testing.assert_allclose(np.linalg.norm(np.asarray(r.wrist_quat), axis=1), 1.0, atol=1e-9)
     valid = np.asarray(r.valid)
@@ -213,11 +223,10 @@ def test_hand_planner_end_to_end(obj, hand_planned):
     assert r.history["valid"][0].mean() < valid.mean()
 
 
-def test_hand_objective_gradient_matches_finite_differences(obj, hand_planned):
+def test_hand_objective_gradient_matches_finite_differences(hand_planned):
     from mujoco import mjx
 
-    pm, model = obj
-    hand, grid, r = hand_planned
+    pm, model, hand, grid, r = hand_planned
     dt = pm.dtype
     ha = hands.hand_arrays(hand, dt)
     mx = hand.mjx_model
