@@ -8,6 +8,7 @@ the input dtype).
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 # XLA's CPU compile of the solver dominates this suite.  Its MLIR fusion
@@ -95,7 +96,8 @@ def _free_compiled_programs(request):
     rss = _resident_bytes()
     if os.environ.get("GQJAX_COMPILE_LOG") and rss is not None:
         with open(os.environ["GQJAX_COMPILE_LOG"], "a") as fh:
-            fh.write(f"{request.module.__name__}\t{rss / 2**30:.2f}\trss_gb\n")
+            fh.write(f"{request.module.__name__}\t{rss / 2**30:.2f}\trss_gb\t"
+                     f"{os.environ.get('PYTEST_XDIST_WORKER', '-')}\t{time.time():.1f}\n")
     if rss is None or rss > _CLEAR_ABOVE_BYTES:
         jax.clear_caches()
 
@@ -112,6 +114,7 @@ if os.environ.get("GQJAX_COMPILE_LOG"):
         if event in _LOGGED:
             test = os.environ.get("PYTEST_CURRENT_TEST", "?").split(" ")[0]
             with open(os.environ["GQJAX_COMPILE_LOG"], "a") as fh:
-                fh.write(f"{test}\t{duration:.2f}\t{_LOGGED[event]}\n")
+                fh.write(f"{test}\t{duration:.2f}\t{_LOGGED[event]}\t"
+                         f"{os.environ.get('PYTEST_XDIST_WORKER', '-')}\t{time.time():.1f}\n")
 
     jax.monitoring.register_event_duration_secs_listener(_log_compile)

@@ -216,37 +216,64 @@ EXACT_BUFFERS = gqjax.Config(capacity=10240, horizon=1024, visible=1024, lanes=4
 EXACT_BUFFERS_TIGHT = gqjax.Config(tol=1e-11, capacity=10240, horizon=2048, visible=2048)
 
 
+# Pyramid edges of the sandwich.  L1 uses issue 3's k = 64; the L-inf
+# pyramids are explicit Minkowski sums of k^m points for the reference, and
+# 64^4 exceeds reference.MINKOWSKI_MAX_POINTS, so they use k = 16
+# (16^4 = 65536 points; 17^4 with linf0's zero).
+SANDWICH_EDGES = {"l1": 64, "linf": 16, "linf0": 16}
+
+
+def _pyramid_quality(p, n, mu, k, norm):
+    """Exact Q of k-edge pyramid grasps from the C++ reference: (values, statuses)."""
+    model = gqjax.GraspModel(friction=mu, cone=k, norm=norm)
+    values, statuses = [], []
+    for a, b in zip(p, n):
+        w = np.asarray(gqjax.contact_wrench_sets(a, b, model), np.float64)
+        if norm == "l1":
+            pts = w.reshape(-1, 6)
+        else:
+            if norm == "linf0":
+                w = np.concatenate([w, np.zeros((len(w), 1, 6))], axis=1)
+            pts = reference.minkowski_points(w)
+        r = reference.pqh_gws(pts)
+        values.append(r.value)
+        statuses.append(int(r.status))
+    return np.asarray(values), np.asarray(statuses)
+
+
 @pytest.mark.parametrize("norm", ["l1", "linf", "linf0"])
 def test_exact_cone_pyramid_sandwich(norm):
-    """inscribed 16-pyramid <= lower <= exact <= upper <= circumscribed 16-pyramid."""
+    """Q(inscribed k-pyramid) <= lower <= exact <= upper <= Q(circumscribed k-pyramid).
+
+    The pyramids' Q comes from the exact C++ reference (rim scaled by
+    1 / cos(pi / k) for the circumscribed one), so the sandwich does not
+    lean on the engine's own polytope solves.
+    """
     rng = np.random.default_rng(3)
     p, n = sphere_grasps(rng, 16, 4)
-    mu, k = 0.5, 16
+    mu, k = 0.5, SANDWICH_EDGES[norm]
     exact = gqjax.ferrari_canny(p, n, gqjax.GraspModel(friction=mu, cone="exact", norm=norm),
                                 config=EXACT_BUFFERS)
-    inner = gqjax.ferrari_canny(p, n, gqjax.GraspModel(friction=mu, cone=k, norm=norm))
-    outer = gqjax.ferrari_canny(p, n, gqjax.GraspModel(friction=mu / np.cos(np.pi / k), cone=k,
-                                                       norm=norm))
+    q_in, st_in = _pyramid_quality(p, n, mu, k, norm)
+    q_out, st_out = _pyramid_quality(p, n, mu / np.cos(np.pi / k), k, norm)
+    # The reference solves polytopes exactly; it flags the rare repaired seam.
+    for st in (st_in, st_out):
+        assert np.mean((st & Status.CONVERGED) != 0) > 0.85
     slack = 1e-9 * wrench_scale(p, n, gqjax.GraspModel(friction=mu))
-    ok = np.asarray(exact.status) & Status.CONVERGED
+    assert np.all(q_in <= q_out + slack)
+    ok = (np.asarray(exact.status) & Status.CONVERGED) != 0
     # Exact-cone grasps whose growth stalls are DEGENERATE (1 of these 16 for
     # linf); their certified bounds are checked below all the same.
     assert ok.mean() > 0.85
     lo, up = np.asarray(exact.lower), np.asarray(exact.upper)
     assert np.all(lo <= up + slack)
-    # The pyramids are polytopes, solved exactly unless one of their coned
-    # facets is degenerate (then DEGENERATE with certified bounds): on the
-    # converged exact rows the sandwich uses their certified bounds,
-    # inner.lower <= Q_inner and Q_outer <= outer.upper.
-    assert np.all((lo >= np.asarray(inner.lower) - slack)[ok > 0])
-    assert np.all((up <= np.asarray(outer.upper) + slack)[ok > 0])
-    for pyramid in (inner, outer):
-        assert (np.asarray(pyramid.status) & Status.CONVERGED).mean() > 0.85
+    assert np.all((lo >= q_in - slack)[ok]), np.flatnonzero(ok & (lo < q_in - slack))
+    assert np.all((up <= q_out + slack)[ok]), np.flatnonzero(ok & (up > q_out + slack))
     # The sandwich is informative: the exact brackets are tight, and the
-    # pyramids (1/cos(pi/16) = 1.02 apart in friction) pin Q to a few percent.
+    # pyramids (1/cos(pi/k) apart in friction) pin Q to a few percent.
     assert np.median(up - lo) <= 1e-6
     away = np.abs(lo) > 1e-3           # either sign: Q < 0 is minus a distance
-    width = (np.asarray(outer.upper) - np.asarray(inner.lower))[away] / np.abs(lo[away])
+    width = (q_out - q_in)[away] / np.abs(lo[away])
     assert away.sum() >= 8 and np.all(width >= -1e-9) and np.median(width) < 0.1, width
 
 
