@@ -89,7 +89,7 @@ LANES_MAX = 2048
 # CPUs get far fewer: N // CPU_LANE_DIVISOR, at least CPU_LANES_MIN.
 # benchmarks/bench_lanes.py on the 2-core dev box (float64, results/lanes.json):
 # 256 random L1 point sets (up to 192 points) run in 2.1 s on the CPU default
-# (16 lanes; 4-16 lanes are within 10%) against 9.5 s on 256, the
+# (16 lanes; 4-16 lanes are within 15%) against 9.5 s on 256, the
 # accelerator rule's count; 1024 sphere grasps (m=4, k=8) in 3.1 s on 64
 # lanes against 4.5 s on 256 (16 lanes: 2.4 s, 4 lanes: 4.4 s).
 CPU_LANE_DIVISOR = 16

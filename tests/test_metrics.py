@@ -120,9 +120,11 @@ def test_point_sets_match_cpp_reference_float64(l1_sets):
 
 
 def test_point_sets_match_scipy_qhull(l1_sets):
-    # scipy's full hull is the slow baseline: its first 128 sets.
+    # scipy's full hull is the slow baseline (about 0.1 s a set on the CI
+    # box): its first 64 sets.  The C++ reference checks all 256 above, and
+    # test_reference.py checks the reference against Qhull on thousands.
     W, mask, sets, refs, q = l1_sets
-    n = 128
+    n = 64
     qh = np.array([reference.qhull_quality(s).value for s in sets[:n]])
     sub = type(q)(*[np.asarray(x)[:n] for x in q])
     _check_certified(sub, qh, point_scale(W[:n], mask[:n]), F64_TOL)
