@@ -190,7 +190,7 @@ def hand_planned():
     built-in cylinder; with 8 seeds, as test_cli's demo test runs it, its
     compiled planner programs are these ones, so whichever test runs second
     loads them from the persistent compilation cache instead of compiling
-    them again (about 20 s on the 2-core CI box).
+    them again (the planner step is one of the suite's largest programs).
     """
     mesh = S.builtin_object("cylinder")
     pm = S.prepare_surface(mesh)
