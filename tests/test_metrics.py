@@ -365,15 +365,21 @@ def test_radius_preset_needs_a_mesh():
 
 
 def test_mask_equals_dropping_contacts():
+    """A masked-out contact is as good as absent: the exact reference on the rest.
+
+    One contact per grasp (a different one per row) is masked; the batch runs
+    in the suite's shared m=4, k=8, 16-grasp program.
+    """
     rng = np.random.default_rng(6)
-    p, n = sphere_grasps(rng, 16, 5)
+    p, n = sphere_grasps(rng, 16, 4)
     model = gqjax.GraspModel(friction=0.7, cone=8)
-    mask = np.ones((16, 5), bool)
-    mask[:, 4] = False
+    mask = np.ones((16, 4), bool)
+    mask[np.arange(16), np.arange(16) % 4] = False
     q_mask = gqjax.ferrari_canny(p, n, model, mask=mask)
-    q_drop = gqjax.ferrari_canny(p[:, :4], n[:, :4], model)
+    ref = [reference.pqh_gws(np.asarray(gqjax.contact_wrench_sets(a[k], b[k], model))
+                             .reshape(-1, 6)).value for a, b, k in zip(p, n, mask)]
     scale = wrench_scale(p, n, model)
-    assert rel_err(q_mask.value, q_drop.value, scale).max() <= F64_TOL
+    assert rel_err(q_mask.value, ref, scale).max() <= F64_TOL
 
 
 def test_chunking_and_progress_match_one_call():
@@ -434,28 +440,35 @@ def test_gradients_match_finite_differences(cone, norm):
     rng = np.random.default_rng(10)
     model = gqjax.GraspModel(friction=0.5, cone=cone, norm=norm)
     # Exact cones at tol 1e-11 overflow the default buffers often (see
-    # EXACT_BUFFERS_TIGHT); larger buffers spare the concrete calls a re-solve
-    # in a second program and let the traced gradient (which never re-solves)
-    # use the same converged solve as the value.
+    # EXACT_BUFFERS_TIGHT), and a traced solve never re-solves an overflowed
+    # row, so they get larger buffers.
     config = EXACT_BUFFERS_TIGHT if cone == "exact" else gqjax.Config()
+
+    def value(pp, nn, mu):
+        q = gqjax.ferrari_canny(pp, nn, model.replace(friction=mu), config=config)
+        return q.value, q.status
+
+    # One compiled program gives the value, the status and the gradient; the
+    # finite differences evaluate the same program, so they difference the
+    # very function whose gradient is checked (and the solver compiles once).
+    value_grad = jax.jit(jax.value_and_grad(value, argnums=(0, 1, 2), has_aux=True))
+
+    def q_at(pp, nn, mu):
+        return value_grad(pp, nn, mu)[0][0]
+
     checked = 0
     for _ in range(6):
         p, n = sphere_grasps(rng, 1, 4)
         p, n = jnp.asarray(p[0]), jnp.asarray(n[0])
-
-        def value(pp, nn, mu):
-            return gqjax.ferrari_canny(pp, nn, model.replace(friction=mu), config=config).value
-
-        q = gqjax.ferrari_canny(p, n, model, config=config)
-        if not (int(q.status) & Status.CONVERGED):
+        (_, status), (gp, gn, gm) = value_grad(p, n, 0.5)
+        if not (int(status) & Status.CONVERGED):
             continue
-        gp, gn, gm = jax.grad(value, argnums=(0, 1, 2))(p, n, 0.5)
         dp, dn = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
-        np.testing.assert_allclose(jnp.sum(gp * dp), _fd(lambda x: value(x, n, 0.5), p, dp),
+        np.testing.assert_allclose(jnp.sum(gp * dp), _fd(lambda x: q_at(x, n, 0.5), p, dp),
                                    rtol=2e-3, atol=1e-6)
-        np.testing.assert_allclose(jnp.sum(gn * dn), _fd(lambda x: value(p, x, 0.5), n, dn),
+        np.testing.assert_allclose(jnp.sum(gn * dn), _fd(lambda x: q_at(p, x, 0.5), n, dn),
                                    rtol=2e-3, atol=1e-6)
-        np.testing.assert_allclose(gm, _fd(lambda x: value(p, n, x), 0.5, 1.0),
+        np.testing.assert_allclose(gm, _fd(lambda x: q_at(p, n, x), 0.5, 1.0),
                                    rtol=2e-3, atol=1e-6)
         checked += 1
     assert checked >= 4

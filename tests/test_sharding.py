@@ -19,10 +19,12 @@ SCRIPT = textwrap.dedent("""
     from gqjax import sharding
     assert len(jax.devices()) == 8, jax.devices()
     rng = np.random.default_rng(0)
-    p = rng.normal(size=(64, 4, 3)); p /= np.linalg.norm(p, axis=-1, keepdims=True)
+    # 16 grasps, m=4, k=8: the single-device solve is the suite's shared
+    # 16-grasp program (a persistent-cache hit when it was compiled first).
+    p = rng.normal(size=(16, 4, 3)); p /= np.linalg.norm(p, axis=-1, keepdims=True)
     n = -p + 0.2 * rng.normal(size=p.shape)
     n[5] = np.nan                              # a bad row stays a bad row
-    model = gqjax.GraspModel(friction=0.5, cone=6)
+    model = gqjax.GraspModel(friction=0.5, cone=8)
     task = 0.05 * np.concatenate([np.eye(6), -np.eye(6)])
 
     def run():
