@@ -481,8 +481,15 @@ def hull_growth_batched(oracles, dist, tols: HullTolerances, sizes: HullSizes,
             _take(oracles, g), _take(dist, g), _take(tols, g), g >= N)
         return st, fl, bd
 
-    lane_g = queue[:L]
-    st, flat, bad = init_lanes(lane_g)
+    # Every lane starts idle and the loop's refill fills it (K lanes a round),
+    # so the program holds one copy of init_state: a second copy for an
+    # initial fill made XLA's compile of the solver ~13% longer (16 grasps,
+    # m=4, L1 k=8, CPU), while filling over two rounds delays half the lanes
+    # by one round (``refill_every`` steps) once per batch.
+    lane_g = jnp.full((L,), N, jnp.int32)
+    shapes = jax.eval_shape(init_lanes, lane_g)
+    st, flat, bad = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+    st = st._replace(done=jnp.ones_like(st.done))       # idle lanes do no work
     lane_orc, lane_tol = _take(oracles, lane_g), _take(tols, lane_g)
 
     # The result buffer starts as "skipped" rows: not inside, not converged.
@@ -494,7 +501,7 @@ def hull_growth_batched(oracles, dist, tols: HullTolerances, sizes: HullSizes,
         lambda a: jnp.zeros((N,) + a.shape[1:], a.dtype), template)
     results = results._replace(lower=jnp.full((N,), jnp.inf, results.lower.dtype),
                                upper=jnp.full((N,), jnp.inf, results.upper.dtype))
-    head = jnp.minimum(jnp.int32(L), n_queue)
+    head = jnp.int32(0)
 
     def advance(st, orc, tol):
         def one(_, x):
@@ -502,19 +509,10 @@ def hull_growth_batched(oracles, dist, tols: HullTolerances, sizes: HullSizes,
         return jax.lax.fori_loop(0, refill_every, one, st)
 
     def cond(c):
-        return jnp.any(c[3] < N)
+        return jnp.any(c[3] < N) | (c[4] < n_queue)
 
     def body(c):
         st, orc, tol, lane_g, head, results, flat, bad = c
-        st = advance(st, orc, tol)
-        # Harvest up to K finished lanes.
-        finished = st.done & (lane_g < N)
-        ids = _first_true(finished, K, L)
-        fin = jax.vmap(lambda s_, f_, b_, t_: finalize(s_, f_, b_, t_, task))(
-            _take(st, ids), _take(flat, ids), _take(bad, ids), _take(tol, ids))
-        g_out = jnp.where(ids < L, jnp.take(lane_g, ids, mode="clip"), N)
-        results = _put(results, g_out, fin)
-        lane_g = lane_g.at[jnp.where(ids < L, ids, L)].set(N, mode="drop")
         # Refill up to K idle lanes from the queue.
         idle = _first_true(lane_g >= N, K, L)
         t = jnp.arange(K, dtype=jnp.int32)
@@ -529,6 +527,15 @@ def hull_growth_batched(oracles, dist, tols: HullTolerances, sizes: HullSizes,
         bad = bad.at[dst].set(new_bd, mode="drop")
         lane_g = lane_g.at[dst].set(new_g, mode="drop")
         head = head + jnp.sum(take, dtype=jnp.int32)
+        st = advance(st, orc, tol)
+        # Harvest up to K finished lanes.
+        finished = st.done & (lane_g < N)
+        ids = _first_true(finished, K, L)
+        fin = jax.vmap(lambda s_, f_, b_, t_: finalize(s_, f_, b_, t_, task))(
+            _take(st, ids), _take(flat, ids), _take(bad, ids), _take(tol, ids))
+        g_out = jnp.where(ids < L, jnp.take(lane_g, ids, mode="clip"), N)
+        results = _put(results, g_out, fin)
+        lane_g = lane_g.at[jnp.where(ids < L, ids, L)].set(N, mode="drop")
         return st, orc, tol, lane_g, head, results, flat, bad
 
     carry = (st, lane_orc, lane_tol, lane_g, head, results, flat, bad)
