@@ -237,7 +237,7 @@ def _solve(make_fn, cfg, resolve, flat, B, chunk_size, progress, *, label_bytes,
     return driver.solve_with_retry(
         make_fn, cfg, resolve, flat, B, chunk_size=chunk_size,
         bytes_per_grasp=lambda rc: driver.state_bytes(rc, label_bytes) + extra_bytes,
-        progress=progress, retries=defaults.CAPACITY_RETRIES, growth=defaults.CAPACITY_GROWTH,
+        progress=progress, retries=cfg.capacity_retries, growth=defaults.CAPACITY_GROWTH,
         capacity_flag=int(Status.CAPACITY))
 
 

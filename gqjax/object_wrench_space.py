@@ -483,7 +483,7 @@ def _task_quality(points, normals, model, task_data, kind, *, mask, tol, max_ite
     out = driver.solve_with_retry(
         make_fn, b.config, b.resolve, b.flat, b.size, chunk_size=chunk_size,
         bytes_per_grasp=bytes_per_grasp,
-        progress=progress, retries=defaults.CAPACITY_RETRIES, growth=defaults.CAPACITY_GROWTH,
+        progress=progress, retries=b.config.capacity_retries, growth=defaults.CAPACITY_GROWTH,
         capacity_flag=int(Status.CAPACITY))
     return metrics._reshape(out, b.batch_shape)
 

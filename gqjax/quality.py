@@ -95,6 +95,13 @@ class Config:
       lanes: parallel hull-growth lanes per chunk (default
         :func:`gqjax.defaults.lane_count` of the chunk size and the
         default backend).
+      retries: on concrete inputs, how often rows that overflowed a buffer
+        (``CAPACITY``) are re-solved with ``defaults.CAPACITY_GROWTH`` times
+        larger buffers, each time in another compiled program (default
+        ``defaults.CAPACITY_RETRIES``).  0 keeps such rows as they are:
+        certified bounds, ``CAPACITY`` set.  Calls traced inside a
+        ``jit``/``grad``/``vmap`` never re-solve.  Not part of the compiled
+        program.
     """
 
     tol: Optional[float] = None
@@ -104,6 +111,7 @@ class Config:
     horizon: Optional[int] = None
     visible: Optional[int] = None
     lanes: Optional[int] = None
+    retries: Optional[int] = None
 
     def __post_init__(self):
         if self.tol is not None and not (np.isfinite(self.tol) and self.tol >= 0):
@@ -112,9 +120,17 @@ class Config:
             v = getattr(self, name)
             if v is not None and (not isinstance(v, (int, np.integer)) or v < 1):
                 raise ValueError(f"{name} must be a positive int, got {v!r}")
+        if self.retries is not None and (not isinstance(self.retries, (int, np.integer))
+                                         or self.retries < 0):
+            raise ValueError(f"retries must be an int >= 0, got {self.retries!r}")
         if self.max_iters is not None and self.max_iters > defaults.VERTEX_MAX - 8:
             raise ValueError(f"max_iters must be <= {defaults.VERTEX_MAX - 8} "
                              "(vertex indices are packed into 8 bits)")
+
+    @property
+    def capacity_retries(self) -> int:
+        """``retries``, or its default."""
+        return defaults.CAPACITY_RETRIES if self.retries is None else int(self.retries)
 
     def grown(self, rc: "ResolvedConfig", factor: int) -> "Config":
         """A copy with ``factor`` times the buffers of ``rc`` (CAPACITY retry).

@@ -318,6 +318,8 @@ def test_correct_value_sits_below_the_product_model_and_inside_qhull_bracket():
     q = jax.jit(lambda p, n, m: gqjax.ferrari_canny(p, n, model, mask=m, tol=1e-4))(P, N, M)
     lower, upper = np.asarray(q.lower), np.asarray(q.upper)
     assert np.all(np.isfinite(lower)) and np.all(lower <= upper)
+    # Traced calls never re-solve: the overflowing row keeps CAPACITY.
+    assert int(q.status[0]) & gqjax.Status.CAPACITY
     fc = 0
     for g, (p, n) in enumerate(grasps):
         inner = cb.qhull_m_q(p, n, MU, 8, strategy="incremental")

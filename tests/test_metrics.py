@@ -7,6 +7,7 @@ compilations.
 
 from __future__ import annotations
 
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -412,20 +413,26 @@ def test_batch_shapes_are_preserved():
 
 def test_capacity_overflow_keeps_valid_bounds_and_retry_recovers():
     rng = np.random.default_rng(9)
-    # 16 grasps, k = 8: the reference and the retry reuse the default program.
+    # 16 grasps, k = 8: the reference reuses the default program, and the two
+    # tiny-buffer calls share one (``retries`` is not part of the program).
+    # That traced calls never re-solve is checked in test_continuous_boundary.
     p, n = sphere_grasps(rng, 16, 4)
     model = gqjax.GraspModel(friction=0.5, cone=8)
     tiny = gqjax.Config(capacity=24, horizon=12)
     ref = gqjax.ferrari_canny(p, n, model)
-    # Under jit there is no retry: overflowing rows say so and keep valid bounds.
-    traced = jax.jit(lambda a, b: gqjax.ferrari_canny(a, b, model, config=tiny))(p, n)
-    st = np.asarray(traced.status)
+    # Without retries, overflowing rows say so and keep valid bounds.
+    kept = gqjax.ferrari_canny(p, n, model, config=dataclasses.replace(tiny, retries=0))
+    st = np.asarray(kept.status)
     hit = (st & Status.CAPACITY) > 0
-    assert hit.any()
+    assert hit.any() and not hit.all()
+    assert not np.any(st[hit] & Status.CONVERGED)
     slack = 1e-9
-    assert np.all(np.asarray(traced.lower)[hit] <= np.asarray(ref.value)[hit] + slack)
-    assert np.all(np.asarray(traced.upper)[hit] >= np.asarray(ref.value)[hit] - slack)
-    # On concrete arrays the driver re-solves them with larger buffers.
+    assert np.all(np.asarray(kept.lower)[hit] <= np.asarray(ref.value)[hit] + slack)
+    assert np.all(np.asarray(kept.upper)[hit] >= np.asarray(ref.value)[hit] - slack)
+    # Rows that fit the tiny buffers are the default program's values.
+    assert rel_err(np.asarray(kept.value)[~hit], np.asarray(ref.value)[~hit],
+                   wrench_scale(p, n, model)[~hit]).max() <= F64_TOL
+    # By default the driver re-solves the overflowing rows with larger buffers.
     retried = gqjax.ferrari_canny(p, n, model, config=tiny)
     assert not np.any(np.asarray(retried.status) & Status.CAPACITY)
     assert rel_err(retried.value, ref.value, wrench_scale(p, n, model)).max() <= F64_TOL

@@ -33,7 +33,17 @@ def test_retry_buffers_never_fall_below_the_derived_default():
 
 
 @pytest.mark.parametrize("kw", [dict(tol=-1.0), dict(tol=float("nan")), dict(max_iters=0),
-                                dict(capacity=2.5), dict(max_iters=10_000)])
+                                dict(capacity=2.5), dict(max_iters=10_000),
+                                dict(retries=-1), dict(retries=1.0)])
 def test_bad_settings_raise(kw):
     with pytest.raises(ValueError):
         gqjax.Config(**kw)
+
+
+def test_retries_default_and_zero():
+    assert gqjax.Config().capacity_retries == defaults.CAPACITY_RETRIES
+    assert gqjax.Config(retries=0).capacity_retries == 0
+    # Not part of the compiled program: the resolved (static) config ignores it.
+    rc = [gqjax.Config(retries=r).resolve(np.float64, exact=False, generators=32)
+          for r in (0, 5)]
+    assert rc[0] == rc[1]
