@@ -13,7 +13,7 @@ from gqjax.grasp_io import GraspSet, load_grasps, save_grasps
 
 
 def _box_grasps(path):
-    """Antipodal-ish 4-contact grasps on the built-in 60 x 40 x 80 mm box, one NaN row."""
+    """16 antipodal-ish 4-contact grasps on the built-in 60 x 40 x 80 mm box, one NaN row (3)."""
     hx, hy = 0.03, 0.02
     pts = np.array([
         [[hx, 0.01, 0.01], [hx, -0.01, -0.01], [-hx, 0.01, -0.01], [-hx, -0.01, 0.01]],
@@ -26,6 +26,10 @@ def _box_grasps(path):
     for g in range(4):
         for c in range(4):
             nrm[g, c, ax[g, c]] = -np.sign(pts[g, c, ax[g, c]]) if np.isfinite(pts[g, c, 0]) else 1
+    # Three more copies of the three valid grasps make 16 rows: a batch of 16
+    # m=4 grasps runs in the suite's shared 16-grasp program (k=8, L1).
+    pts = np.concatenate([pts] + [pts[:3]] * 4)
+    nrm = np.concatenate([nrm] + [nrm[:3]] * 4)
     save_grasps(path, GraspSet(pts, nrm, True, 0.5, meta={"mesh": "box"}))
     return path
 
@@ -44,7 +48,7 @@ def test_score_and_render(tmp_path, capsys):
                    "--histogram", str(tmp_path / "h.png"), "--quiet"])
     text = capsys.readouterr().out
     assert rc == 0, text
-    assert "scored 4 grasps" in text and "INVALID_INPUT 1" in text
+    assert "scored 16 grasps" in text and "INVALID_INPUT 1" in text
     g = load_grasps(out)
     st = g.results["status"]
     assert st[3] & 32 and np.isneginf(g.results["value"][3])   # NaN row flagged, not NaN
