@@ -6,6 +6,7 @@ import jax
 import numpy as np
 
 import gqjax
+from gqjax import reference
 
 
 def sphere_grasps(rng, n, m, radius=1.0):
@@ -75,3 +76,29 @@ def padded_wrench_sets(grasps, model_for):
         W[i, :len(s)] = s
         mask[i, :len(s)] = True
     return W, mask, sets
+
+
+def reference_quality(points, normals, model):
+    """Exact signed Q of linearized contact grasps from the C++ reference (PQHGWS).
+
+    Args:
+      points, normals: (n, m, 3) contacts of n grasps.
+      model: a linearized :class:`gqjax.GraspModel`.  For "l1" the hull is of
+        the primitive wrenches; for "linf"/"linf0" of their explicit Minkowski
+        sum, "linf0" adding each contact's zero wrench.
+    Returns:
+      ``(values (n,), statuses (n,))``.
+    """
+    values, statuses = [], []
+    for a, b in zip(points, normals):
+        w = np.asarray(gqjax.contact_wrench_sets(a, b, model), np.float64)
+        if model.norm == "l1":
+            pts = w.reshape(-1, 6)
+        else:
+            if model.norm == "linf0":
+                w = np.concatenate([w, np.zeros((len(w), 1, 6))], axis=1)
+            pts = reference.minkowski_points(w)
+        r = reference.pqh_gws(pts)
+        values.append(r.value)
+        statuses.append(int(r.status))
+    return np.asarray(values), np.asarray(statuses)

@@ -17,8 +17,8 @@ import pytest
 import gqjax
 from gqjax import Status, defaults, reference
 
-from helpers import (box_grasps, padded_wrench_sets, point_scale, rel_err, sphere_grasps,
-                     wrench_scale)
+from helpers import (box_grasps, padded_wrench_sets, point_scale, reference_quality, rel_err,
+                     sphere_grasps, wrench_scale)
 
 F64_TOL = 1e-9
 F32_TOL = 1e-4
@@ -165,9 +165,7 @@ def test_ferrari_canny_contacts_equal_point_sets():
     p, n = box_grasps(rng, 16, 4)      # the suite's shared m=4, k=8, 16-grasp program
     model = gqjax.GraspModel(friction=0.5, cone=8, torque_scale=1 / 0.11)
     q = gqjax.ferrari_canny(p, n, model)
-    sets = np.stack([np.asarray(gqjax.contact_wrench_sets(a, b, model)).reshape(-1, 6)
-                     for a, b in zip(p, n)])
-    ref = np.array([reference.pqh_gws(s).value for s in sets])
+    ref, _ = reference_quality(p, n, model)
     assert rel_err(q.value, ref, wrench_scale(p, n, model)).max() <= F64_TOL
 
 
@@ -226,24 +224,6 @@ EXACT_BUFFERS_TIGHT = gqjax.Config(tol=1e-11, capacity=10240, horizon=2048, visi
 SANDWICH_EDGES = {"l1": 64, "linf": 16, "linf0": 16}
 
 
-def _pyramid_quality(p, n, mu, k, norm):
-    """Exact Q of k-edge pyramid grasps from the C++ reference: (values, statuses)."""
-    model = gqjax.GraspModel(friction=mu, cone=k, norm=norm)
-    values, statuses = [], []
-    for a, b in zip(p, n):
-        w = np.asarray(gqjax.contact_wrench_sets(a, b, model), np.float64)
-        if norm == "l1":
-            pts = w.reshape(-1, 6)
-        else:
-            if norm == "linf0":
-                w = np.concatenate([w, np.zeros((len(w), 1, 6))], axis=1)
-            pts = reference.minkowski_points(w)
-        r = reference.pqh_gws(pts)
-        values.append(r.value)
-        statuses.append(int(r.status))
-    return np.asarray(values), np.asarray(statuses)
-
-
 @pytest.mark.parametrize("norm", ["l1", "linf", "linf0"])
 def test_exact_cone_pyramid_sandwich(norm):
     """Q(inscribed k-pyramid) <= lower <= exact <= upper <= Q(circumscribed k-pyramid).
@@ -257,8 +237,9 @@ def test_exact_cone_pyramid_sandwich(norm):
     mu, k = 0.5, SANDWICH_EDGES[norm]
     exact = gqjax.ferrari_canny(p, n, gqjax.GraspModel(friction=mu, cone="exact", norm=norm),
                                 config=EXACT_BUFFERS)
-    q_in, st_in = _pyramid_quality(p, n, mu, k, norm)
-    q_out, st_out = _pyramid_quality(p, n, mu / np.cos(np.pi / k), k, norm)
+    q_in, st_in = reference_quality(p, n, gqjax.GraspModel(friction=mu, cone=k, norm=norm))
+    q_out, st_out = reference_quality(
+        p, n, gqjax.GraspModel(friction=mu / np.cos(np.pi / k), cone=k, norm=norm))
     # The reference solves polytopes exactly; it flags the rare repaired seam.
     for st in (st_in, st_out):
         assert np.mean((st & Status.CONVERGED) != 0) > 0.85
@@ -377,8 +358,7 @@ def test_mask_equals_dropping_contacts():
     mask = np.ones((16, 4), bool)
     mask[np.arange(16), np.arange(16) % 4] = False
     q_mask = gqjax.ferrari_canny(p, n, model, mask=mask)
-    ref = [reference.pqh_gws(np.asarray(gqjax.contact_wrench_sets(a[k], b[k], model))
-                             .reshape(-1, 6)).value for a, b, k in zip(p, n, mask)]
+    ref, _ = reference_quality(p[mask].reshape(16, 3, 3), n[mask].reshape(16, 3, 3), model)
     scale = wrench_scale(p, n, model)
     assert rel_err(q_mask.value, ref, scale).max() <= F64_TOL
 

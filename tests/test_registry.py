@@ -18,7 +18,7 @@ import pytest
 import gqjax
 from gqjax import reference, registry
 
-from helpers import rel_err, sphere_grasps
+from helpers import reference_quality, rel_err, sphere_grasps
 
 SPECS = registry.metrics()
 MODEL = gqjax.GraspModel(friction=0.6, cone=8, norm="l1")
@@ -50,23 +50,26 @@ def _extra(spec):
     return {}
 
 
+def _minkowski_model():
+    """The model (L-inf, 4 edges) of the first three contacts' sets minkowski_quality gets."""
+    return MODEL.replace(norm="linf", cone=4)
+
+
 def _reference_value(name, p, n):
     """The exact C++ reference for one grasp of a hull-solver metric, else None."""
-    w = np.asarray(gqjax.contact_wrench_sets(p, n, MODEL), np.float64).reshape(-1, 6)
-    if name in ("ferrari_canny", "point_set_quality"):
-        return reference.pqh_gws(w).value
     if name == "minkowski_quality":
-        lin = MODEL.replace(norm="linf", cone=4)
-        sets = np.asarray(gqjax.contact_wrench_sets(p[:3], n[:3], lin), np.float64)
-        return reference.pqh_gws(reference.minkowski_points(sets)).value
+        return reference_quality(p[None, :3], n[None, :3], _minkowski_model())[0][0]
     if name == "ows_quality":
+        w = np.asarray(gqjax.contact_wrench_sets(p, n, MODEL), np.float64).reshape(-1, 6)
         return reference.pqh_ows(w, np.asarray(_extra(SPECS[name])["task_vertices"])).value
+    if name not in ("ferrari_canny", "point_set_quality", "ellipsoid_task_quality"):
+        return None
+    q1 = reference_quality(p[None], n[None], MODEL)[0][0]
     if name == "ellipsoid_task_quality":
         # max{r : r B(2) in W} = Q1 / 2 where the origin is inside W; the
         # signed Ferrari-Canny value where it is not (ows_quality's convention).
-        q1 = reference.pqh_gws(w).value
         return q1 / 2 if q1 > 0 else q1
-    return None
+    return q1
 
 
 def _single(name, spec):
@@ -89,7 +92,7 @@ def _single(name, spec):
         def f(p, n):
             return value(spec.fn(gqjax.contact_wrench_sets(p, n, MODEL).reshape(-1, 6)))
     elif spec.inputs == "sets":
-        lin = MODEL.replace(norm="linf", cone=4)
+        lin = _minkowski_model()
 
         def f(p, n):
             return value(spec.fn(gqjax.contact_wrench_sets(p[:3], n[:3], lin)))
