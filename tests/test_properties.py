@@ -86,8 +86,14 @@ def test_more_friction_never_lowers_quality(ang, mu, grow, cone):
     p, n = _grasp(ang)
     lo = _q(p, n, gqjax.GraspModel(friction=mu, cone=cone))
     hi = _q(p, n, gqjax.GraspModel(friction=mu * grow, cone=cone))
+    info = [(float(q.lower), float(q.value), float(q.upper), int(q.status)) for q in (lo, hi)]
     # Certified bounds: Q(mu) <= upper(mu) and lower(mu * grow) <= Q(mu * grow).
-    assert float(hi.upper) >= float(lo.lower) - 1e-12
+    assert float(hi.upper) >= float(lo.lower) - 1e-12, info
+    if cone != "exact" and all(int(q.status) & gqjax.Status.CONVERGED for q in (lo, hi)):
+        # A linearized cone's value is exact (to the float64 tolerance of the
+        # solve), so the value itself must not fall, not only the bounds.
+        scale = max(abs(float(lo.value)), 1e-3)
+        assert float(hi.value) >= float(lo.value) - 1e-9 * scale, info
 
 
 @SETTINGS
