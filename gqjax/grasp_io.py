@@ -20,7 +20,11 @@ Layouts:
 * ``.npz``: one array per field, ``meta`` as a JSON string.
 * ``.json``: ``{"schema", "meta", "grasps": [{"points", "normals", "mask",
   "friction", "result": {...}}]}``.  Floats are written with Python's
-  shortest round-trip repr, so reading back is exact.
+  shortest round-trip repr, so reading back is exact.  The file is strict
+  JSON: a value with no finite number (an ``INVALID_INPUT`` row's bounds, a
+  NaN contact) is ``null``, and ``status`` says why.  Reading maps ``null``
+  back to ``-inf`` for ``value``/``lower``, ``+inf`` for ``upper`` (the
+  engine's convention for an unknown bound) and NaN elsewhere.
 * ``.csv``: one row per contact (``grasp, contact, px, py, pz, nx, ny, nz,
   friction, mask``) with the grasp's results repeated on each of its rows
   (``direction`` as ``d0..d5``); the first line is ``# gqjax-grasps/1`` and
@@ -33,7 +37,9 @@ import csv
 import dataclasses
 import io
 import json
+import math
 import os
+import zipfile
 from pathlib import Path
 from typing import Optional
 
@@ -124,6 +130,44 @@ def quality_results(quality) -> dict:
     }
 
 
+def strict_json(obj):
+    """``obj`` with every non-finite float replaced by None (JSON null).
+
+    Handles dicts, lists, tuples, numpy arrays and scalars, so that
+    ``json.dumps(strict_json(x), allow_nan=False)`` never fails on NaN/inf.
+    """
+    if isinstance(obj, dict):
+        return {str(k): strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return strict_json(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer, int)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        x = float(obj)
+        return x if math.isfinite(x) else None
+    return obj
+
+
+def dumps_strict(obj, **kwargs) -> str:
+    """``json.dumps`` of :func:`strict_json` (null for NaN/inf), strict."""
+    return json.dumps(strict_json(obj), allow_nan=False, **kwargs)
+
+
+# null in a JSON grasp file: the value each result column reads it back as.
+_NULL_AS = {"value": -np.inf, "lower": -np.inf, "upper": np.inf}
+
+
+def _from_null(x, fill):
+    """A nested list with None replaced by ``fill``, as a float array."""
+    if isinstance(x, list):
+        return [_from_null(v, fill) for v in x]
+    return fill if x is None else x
+
+
 def _fmt(path) -> str:
     ext = Path(path).suffix.lower()
     if ext not in FORMATS:
@@ -136,35 +180,39 @@ def _fmt(path) -> str:
 
 def save_grasps(path, grasps: GraspSet) -> Path:
     """Write ``grasps`` to ``path`` in the format its extension names."""
+    from gqjax.runtime import atomic_output
+
     path = Path(path)
     ext = _fmt(path)
     meta = dict(grasps.meta)
     meta.setdefault("schema", SCHEMA)
-    if path.parent and not path.parent.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-    if ext == ".npz":
-        arrays = {"points": grasps.points, "normals": grasps.normals, "mask": grasps.mask,
-                  "friction": grasps.friction, "meta": np.asarray(json.dumps(meta))}
-        for k, v in grasps.results.items():
-            arrays[f"result_{k}"] = v
-        np.savez(path, **arrays)
-    elif ext == ".json":
-        rows = []
-        for i in range(grasps.n_grasps):
-            row = {"points": grasps.points[i].tolist(), "normals": grasps.normals[i].tolist(),
-                   "mask": grasps.mask[i].tolist(), "friction": grasps.friction[i].tolist()}
-            if grasps.results:
-                row["result"] = {k: v[i].tolist() for k, v in grasps.results.items()}
-            rows.append(row)
-        path.write_text(json.dumps({"schema": SCHEMA, "meta": meta, "grasps": rows}))
-    else:
-        path.write_text(_csv_text(grasps, meta))
+    # Written under a temporary name and renamed when complete: a failure or
+    # Ctrl-C midway leaves no partial file (and an older file intact).
+    with atomic_output(path) as tmp:
+        if ext == ".npz":
+            arrays = {"points": grasps.points, "normals": grasps.normals, "mask": grasps.mask,
+                      "friction": grasps.friction, "meta": np.asarray(dumps_strict(meta))}
+            for k, v in grasps.results.items():
+                arrays[f"result_{k}"] = v
+            with open(tmp, "wb") as f:
+                np.savez(f, **arrays)
+        elif ext == ".json":
+            rows = []
+            for i in range(grasps.n_grasps):
+                row = {"points": grasps.points[i], "normals": grasps.normals[i],
+                       "mask": grasps.mask[i], "friction": grasps.friction[i]}
+                if grasps.results:
+                    row["result"] = {k: v[i] for k, v in grasps.results.items()}
+                rows.append(row)
+            tmp.write_text(dumps_strict({"schema": SCHEMA, "meta": meta, "grasps": rows}))
+        else:
+            tmp.write_text(_csv_text(grasps, meta))
     return path
 
 
 def _csv_text(g: GraspSet, meta: dict) -> str:
     buf = io.StringIO()
-    buf.write(f"# {SCHEMA} {json.dumps(meta)}\n")
+    buf.write(f"# {SCHEMA} {dumps_strict(meta)}\n")
     res_cols = []
     for k, v in g.results.items():
         if v.ndim == 1:
@@ -200,48 +248,90 @@ def _scalar_text(x) -> str:
 
 # --- reading ------------------------------------------------------------------
 
-def load_grasps(path) -> GraspSet:
+def load_grasps(path, *, friction: Optional[float] = None) -> GraspSet:
     """Read a grasp file (.npz, .json or .csv) written to the schema.
 
+    Args:
+      path: the file.
+      friction: coefficient for contacts the file gives no friction for
+        (the CLI's ``--friction``); the file's ``meta.friction`` otherwise.
+    Returns:
+      a :class:`GraspSet` with at least one grasp.
     Raises:
       GraspFileError: missing file, unknown extension, or schema violation,
-        with a one-line message naming the file and the problem.
+        with a one-line message naming the file and the problem.  Shape
+        errors are reported before a missing friction.
     """
     path = Path(path)
     ext = _fmt(path)
+    if path.is_dir():
+        raise GraspFileError(f"{path}: is a directory, not a grasp file")
     if not path.is_file():
         raise GraspFileError(f"{path}: no such grasp file")
     try:
         if ext == ".npz":
-            return _load_npz(path)
-        if ext == ".json":
-            return _load_json(path)
-        return _load_csv(path)
-    except GraspFileError:
-        raise
-    except (KeyError, ValueError, TypeError, IndexError, OSError, json.JSONDecodeError) as exc:
-        raise GraspFileError(f"{path}: not a {SCHEMA} file ({type(exc).__name__}: {exc})") \
-            from exc
+            gs = _load_npz(path)
+        elif ext == ".json":
+            gs = _load_json(path)
+        else:
+            gs = _load_csv(path)
+    except GraspFileError as exc:
+        msg = str(exc)
+        raise GraspFileError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+    except Exception as exc:  # numpy/zipfile/json/csv raise many types on bad files
+        detail = str(exc).splitlines()[0] if str(exc).strip() else ""
+        raise GraspFileError(f"{path}: not a {SCHEMA} file ({type(exc).__name__}"
+                             f"{': ' + detail[:160] if detail else ''})") from exc
+    if gs.n_grasps == 0 or gs.n_contacts == 0:
+        raise GraspFileError(f"{path}: no grasps (points has shape {gs.points.shape})")
+    return _fill_friction(path, gs, friction)
+
+
+def _fill_friction(path, gs: GraspSet, friction):
+    """Fill missing (NaN) friction from ``friction`` or meta; check it."""
+    fr = gs.friction
+    missing = np.isnan(fr)
+    if missing.any():
+        fill = friction if friction is not None else gs.meta.get("friction")
+        if fill is None:
+            raise GraspFileError(f"{path}: no per-contact friction and no meta.friction "
+                                 "(pass --friction MU, or friction= in the API)")
+        try:
+            fill = float(fill)
+        except (TypeError, ValueError):
+            raise GraspFileError(f"{path}: meta.friction must be a number, got "
+                                 f"{fill!r}") from None
+        fr = np.where(missing, fill, fr)
+    used = gs.mask
+    bad = used & ~(np.isfinite(fr) & (fr > 0))
+    if bad.any():
+        g, c = (int(x) for x in np.argwhere(bad)[0])
+        raise GraspFileError(f"{path}: friction must be finite and > 0 on every used contact; "
+                             f"{int(bad.sum())} not (first: grasp {g} contact {c} has "
+                             f"{float(fr[g, c])!r})")
+    gs.friction = fr
+    return gs
 
 
 def _load_npz(path: Path) -> GraspSet:
+    # np.load treats a file that is not a zip archive as a pickle and then
+    # complains about allow_pickle; say what is wrong instead.
+    if not zipfile.is_zipfile(path):
+        raise GraspFileError(f"{path}: not an .npz archive (empty, corrupt or another format)")
     with np.load(path, allow_pickle=False) as z:
         missing = [k for k in ("points", "normals") if k not in z.files]
         if missing:
-            raise GraspFileError(f"{path}: missing array(s) {missing}")
+            raise GraspFileError(f"{path}: missing array(s) {missing}"
+                                 + (" (the archive is empty)" if not z.files else ""))
         meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
+        if not isinstance(meta, dict):
+            raise GraspFileError(f"{path}: meta must be a JSON object")
         pts = z["points"]
         res = {k[len("result_"):]: z[k] for k in z.files if k.startswith("result_")}
         return GraspSet(pts, z["normals"],
                         z["mask"] if "mask" in z.files else np.ones(pts.shape[:2], bool),
-                        z["friction"] if "friction" in z.files else _default_friction(meta),
+                        z["friction"] if "friction" in z.files else np.nan,
                         res, meta)
-
-
-def _default_friction(meta):
-    if "friction" in meta:
-        return float(meta["friction"])
-    raise GraspFileError("no per-contact friction and no meta.friction")
 
 
 def _load_json(path: Path) -> GraspSet:
@@ -249,20 +339,30 @@ def _load_json(path: Path) -> GraspSet:
     if not isinstance(doc, dict) or "grasps" not in doc:
         raise GraspFileError(f"{path}: expected an object with a 'grasps' list")
     rows = doc["grasps"]
-    meta = doc.get("meta", {})
-    if not rows:
+    meta = doc.get("meta", {}) or {}
+    if not isinstance(rows, list) or not rows:
         raise GraspFileError(f"{path}: no grasps")
-    pts = np.array([r["points"] for r in rows], np.float64)
-    nrm = np.array([r["normals"] for r in rows], np.float64)
-    mask = np.array([r.get("mask", [True] * len(r["points"])) for r in rows], bool)
-    if all("friction" in r for r in rows):
-        fr = np.array([np.broadcast_to(r["friction"], (len(r["points"]),)) for r in rows])
-    else:
-        fr = _default_friction(meta)
+    if not isinstance(meta, dict):
+        raise GraspFileError(f"{path}: meta must be a JSON object")
+    if not all(isinstance(r, dict) and "points" in r and "normals" in r for r in rows):
+        raise GraspFileError(f"{path}: every grasp needs 'points' and 'normals'")
+    try:
+        pts = np.array([_from_null(r["points"], np.nan) for r in rows], np.float64)
+        nrm = np.array([_from_null(r["normals"], np.nan) for r in rows], np.float64)
+    except ValueError as exc:
+        raise GraspFileError(f"{path}: points/normals are not (N, m, 3) arrays of numbers "
+                             f"(grasps differ in shape?)") from exc
+    # Shapes first: a friction problem is reported only for a well-formed file.
+    GraspSet(pts, nrm, True, 0.5)
+    m = pts.shape[1]
+    mask = np.array([r.get("mask", [True] * m) for r in rows], bool)
+    fr = np.array([np.broadcast_to(np.asarray(_from_null(r["friction"], np.nan), float), (m,))
+                   if "friction" in r else np.full(m, np.nan) for r in rows])
     res = {}
     if rows and "result" in rows[0]:
         for k in rows[0]["result"]:
-            res[k] = np.array([r["result"][k] for r in rows])
+            fill = _NULL_AS.get(k, np.nan)
+            res[k] = np.array([_from_null(r["result"][k], fill) for r in rows])
         res = _result_dtypes(res)
     return GraspSet(pts, nrm, mask, fr, res, meta)
 
@@ -310,8 +410,6 @@ def _load_csv(path: Path) -> GraspSet:
         mask[g, c] = bool(int(r.get("mask", 1) or 1))
         if r.get("friction") not in (None, ""):
             fr[g, c] = float(r["friction"])
-    if np.isnan(fr).any():
-        fr = np.where(np.isnan(fr), _default_friction(meta), fr)
     base = {"grasp", "contact", "px", "py", "pz", "nx", "ny", "nz", "friction", "mask"}
     extra = [f for f in reader.fieldnames if f not in base]
     first_row = {}

@@ -20,7 +20,7 @@ def _grasps(rng, n=5, m=3, results=True):
     res = {}
     if results:
         res = {"value": rng.normal(size=n), "lower": rng.normal(size=n),
-               "upper": np.array([np.inf, 1.0, 2.0, 3.0, -np.inf])[:n],
+               "upper": np.array([np.inf, 1.0, 2.0, 3.0, np.inf])[:n],
                "status": rng.integers(0, 64, size=n).astype(np.int32),
                "iterations": rng.integers(0, 100, size=n).astype(np.int32),
                "force_closure": rng.random(n) > 0.5,
@@ -70,7 +70,8 @@ def test_json_friction_from_meta(tmp_path):
     ("bad.json", "{not json", "not a gqjax-grasps/1 file"),
     ("bad.json", json.dumps({"meta": {}}), "'grasps'"),
     ("bad.csv", "a,b\n1,2\n", "CSV header"),
-    ("bad.npz", "garbage", "not a gqjax-grasps/1 file"),
+    ("bad.npz", "garbage", "not an .npz archive"),
+    ("empty.npz", "", "not an .npz archive"),
     ("bad.txt", "", "unknown grasp file extension"),
 ])
 def test_bad_files_give_one_clear_error(tmp_path, name, text, needle):
@@ -88,3 +89,56 @@ def test_missing_file_and_bad_shapes(tmp_path):
         GraspSet(np.zeros((2, 3, 3)), np.zeros((2, 2, 3)), True, 0.5)
     with pytest.raises(GraspFileError, match="leading dimension"):
         GraspSet(np.zeros((2, 3, 3)), np.zeros((2, 3, 3)), True, 0.5, {"value": np.zeros(3)})
+
+
+def test_json_is_strict_with_null_for_non_finite(tmp_path):
+    g = _grasps(np.random.default_rng(2))
+    g.results["value"][1] = -np.inf
+    g.results["lower"][1] = -np.inf
+    g.points[2, 0, 0] = np.nan
+    path = save_grasps(tmp_path / "g.json", g)
+    text = path.read_text()
+    assert "NaN" not in text and "Infinity" not in text
+
+    def refuse(c):
+        raise ValueError(c)
+    doc = json.loads(text, parse_constant=refuse)      # a strict parser accepts it
+    assert doc["grasps"][1]["result"]["value"] is None
+    assert doc["grasps"][0]["result"]["upper"] is None   # +inf upper bound
+    back = load_grasps(path)
+    assert np.isneginf(back.results["value"][1]) and np.isposinf(back.results["upper"][0])
+    assert np.isnan(back.points[2, 0, 0])
+
+
+def test_empty_and_pointless_npz(tmp_path):
+    empty = tmp_path / "e.npz"
+    np.savez(empty)
+    with pytest.raises(GraspFileError, match="archive is empty"):
+        load_grasps(empty)
+    none = tmp_path / "n.npz"
+    np.savez(none, points=np.zeros((0, 3, 3)), normals=np.zeros((0, 3, 3)), friction=0.5)
+    with pytest.raises(GraspFileError, match="no grasps"):
+        load_grasps(none)
+
+
+def test_friction_fill_and_shape_error_first(tmp_path):
+    path = tmp_path / "nofric.npz"
+    np.savez(path, points=np.zeros((2, 3, 3)), normals=np.ones((2, 3, 3)))
+    with pytest.raises(GraspFileError, match="no per-contact friction"):
+        load_grasps(path)
+    g = load_grasps(path, friction=0.8)
+    assert np.all(g.friction == 0.8)
+    bad = tmp_path / "badshape.npz"
+    np.savez(bad, points=np.zeros((2, 3, 3)), normals=np.ones((2, 2, 3)))
+    with pytest.raises(GraspFileError, match="normals shape"):
+        load_grasps(bad)
+
+
+def test_negative_friction_is_one_short_line(tmp_path):
+    path = tmp_path / "neg.npz"
+    fr = np.full((50, 4), 0.5)
+    fr[7, 2] = -0.3
+    np.savez(path, points=np.zeros((50, 4, 3)), normals=np.ones((50, 4, 3)), friction=fr)
+    with pytest.raises(GraspFileError, match="grasp 7 contact 2 has -0.3") as exc:
+        load_grasps(path)
+    assert "\n" not in str(exc.value) and len(str(exc.value)) < 200
