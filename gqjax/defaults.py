@@ -338,3 +338,41 @@ SIMILAR_ANGLE_SLACK = 1e-9
 # longest edges (or areas, or base angles) "within the floating point error"
 # give one feature vector per tied order (Section 4.1).
 TIE_ULPS = 64.0
+
+
+# --- Command line and mesh checks (gqjax.cli, gqjax.contacts, gqjax.runtime) --
+# Plausible object sizes (largest bounding-box extent, metres) for a robot
+# grasp.  Outside this range the mesh is most likely in other units (a 2 m
+# "bunny" is a 20 cm one in centimetres read as metres): a warning names the
+# likely unit, nothing is rescaled without --units/--scale.
+MESH_EXTENT_MIN = 0.01
+MESH_EXTENT_MAX = 1.0
+# A mesh whose centred vertices have fewer than 2 singular values above this
+# fraction of the largest is collinear (or a point): it has no surface to
+# touch, so every command refuses it.
+MESH_RANK_RTOL = 1e-9
+# A grasp-file contact farther than this fraction of the mesh's largest
+# extent from the surface is "off the surface" (wrong units, wrong frame or
+# wrong mesh).  2 %: planned contacts are projections (distance ~1e-7), a
+# hand-measured contact on a 10 cm part may be a millimetre off.
+SURFACE_DISTANCE_TOL_REL = 0.02
+# Memory checks before heavy work: a request is refused when its estimate
+# exceeds this fraction of the memory available (the rest is for XLA's
+# temporaries, the Python process and the other programs on the machine).
+MEMORY_FRACTION = 0.8
+# Working-set estimates per item (bytes), for the memory check only.
+# Planner seed: the engine's per-grasp solver state for exact cones at the
+# default buffers (1.6 MiB by the driver's own state estimate, m = 3,
+# float32), kept alive for every seed at once (the planner does not chunk),
+# about twice over with the optimiser step's temporaries and history.
+PLAN_BYTES_PER_SEED = 4 * 2**20
+# bench grasp: the host-side random inputs and their device copies
+# (points, normals, mask, friction, results; float64), the solver itself
+# runs in chunks.
+BENCH_BYTES_PER_GRASP = 400
+# OWS wrench point: 6 float64 coordinates plus Qhull's facets around it in
+# 6-D (several facets per input point).
+OWS_BYTES_PER_POINT = 2048
+# Common-grasp candidate: the n finger indices of one enumerated candidate
+# (int32 each) in the registry of one object.
+COMMON_GRASP_BYTES_PER_FINGER = 4
