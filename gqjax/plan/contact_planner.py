@@ -415,7 +415,8 @@ def plan_contacts(mesh, n_contacts: int, model: GraspModel, *, num_seeds: int = 
                   restarts: int = RESTARTS, init_points=None,
                   config: Optional[Config] = None, time_budget: Optional[float] = None,
                   crease_angle: float = defaults.CREASE_ANGLE_DEG,
-                  dtype=None) -> PlanResult:
+                  dtype=None,
+                  progress: Optional[Callable[[int, int], None]] = None) -> PlanResult:
     """Plan fingertip contacts that maximise the signed Ferrari-Canny quality.
 
     Args:
@@ -449,6 +450,8 @@ def plan_contacts(mesh, n_contacts: int, model: GraspModel, *, num_seeds: int = 
       init_points: optional (S, m, 3) starting points (projected first).
       config: engine :class:`gqjax.Config` used for every evaluation.
       time_budget: stop early after this many seconds (checked per step).
+      progress: optional ``progress(done, total)`` after each optimiser step
+        (the CLI's progress bar).
       crease_angle: normal smoothing crease (degrees), see
         :mod:`gqjax.surface`.
       dtype: float dtype (default JAX's default float).
@@ -519,6 +522,8 @@ def plan_contacts(mesh, n_contacts: int, model: GraspModel, *, num_seeds: int = 
             z_new, opt_state = _reseed(*commit((z_new, opt_state, surf, sub, stalled(q.value),
                                                 pen.offset)))
         jax.block_until_ready(J)
+        if progress is not None:
+            progress(t + 1, n_eval)
         hist_t.append(time.perf_counter() - t0)
         z = z_new
         if time_budget is not None and hist_t[-1] - hist_t[0] >= float(time_budget):

@@ -281,7 +281,8 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
               sdf_resolution: int = surface_lib.SDF_RESOLUTION, sdf_grid=None,
               restarts: int = RESTARTS, init=None,
               config: Optional[Config] = None, time_budget: Optional[float] = None,
-              dtype=None) -> HandPlanResult:
+              dtype=None,
+              progress: Optional[Callable[[int, int], None]] = None) -> HandPlanResult:
     """Plan hand configurations whose fingertip contacts maximise the quality.
 
     Args:
@@ -305,6 +306,8 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
       init: optional ``(wrist_pos (S, 3), wrist_quat (S, 4), joints (S, J))``.
       config: engine :class:`gqjax.Config`.
       time_budget: stop early after this many seconds.
+      progress: optional ``progress(done, total)`` after each optimiser step
+        (the CLI's progress bar).
       dtype: float dtype (default JAX's default float).
     Returns:
       :class:`HandPlanResult`, best first.
@@ -371,6 +374,8 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
             new, opt_state = _restart(prepared, hand, new, opt_state, q.value, valid, S,
                                       base_seed + t + 1, dt)
         jax.block_until_ready(J)
+        if progress is not None:
+            progress(t + 1, int(steps) + 1)
         hist_t.append(time.perf_counter() - t0)
         params = new
         if time_budget is not None and hist_t[-1] - hist_t[0] >= float(time_budget):
