@@ -374,5 +374,7 @@ BENCH_BYTES_PER_GRASP = 400
 # 6-D (several facets per input point).
 OWS_BYTES_PER_POINT = 2048
 # Common-grasp candidate: the n finger indices of one enumerated candidate
-# (int32 each) in the registry of one object.
+# (int32 each) plus its float64 quality, in the registry of one object; the
+# check bounds the case where every one of the C(k, n) candidates is kept.
 COMMON_GRASP_BYTES_PER_FINGER = 4
+COMMON_GRASP_BYTES_PER_CANDIDATE = 8
