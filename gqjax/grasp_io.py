@@ -48,7 +48,7 @@ import numpy as np
 SCHEMA = "gqjax-grasps/1"
 FORMATS = (".npz", ".json", ".csv")
 RESULT_FLOATS = ("value", "lower", "upper")
-RESULT_INTS = ("status", "iterations")
+RESULT_INTS = ("status", "iterations", "off_surface")
 
 
 class GraspFileError(ValueError):
