@@ -150,71 +150,232 @@ def solver_settings(cfg: dict, args) -> dict:
 
 # --- inputs ---------------------------------------------------------------------
 
-def read_mesh(spec: Optional[str], default: str = "cylinder"):
-    """A mesh from a file (any format trimesh reads) or a built-in object name."""
+def length_factor(args) -> float:
+    """Metres per unit of the input mesh and grasp file (``--units``, ``--scale``)."""
+    from gqjax.contacts import UNITS
+
+    units = getattr(args, "units", None) or "m"
+    scale = getattr(args, "scale", None)
+    return UNITS[units] * (1.0 if scale is None else float(scale))
+
+
+def read_mesh(spec: Optional[str], default: str = "cylinder", factor: float = 1.0):
+    """A checked mesh, in metres, from a file (any format trimesh reads) or a
+    built-in object name.
+
+    Every command loads its meshes here (through :func:`gqjax.contacts.load_mesh`),
+    so an unreadable or degenerate mesh is refused the same way everywhere.
+
+    Args:
+      spec: file path or built-in name; None for ``default``.
+      default: built-in used when ``spec`` is None.
+      factor: metres per mesh unit (``--units``/``--scale``); the size
+        warning is given after scaling.
+    Returns:
+      ``(trimesh.Trimesh, label)``.
+    Raises:
+      CLIError: missing, unparseable or degenerate mesh (exit 3).
+    """
     from gqjax import contacts
     from gqjax.surface import BUILTIN_OBJECTS, builtin_object
 
     name = spec or default
-    if name in BUILTIN_OBJECTS and not Path(name).exists():
-        return _warn_open(builtin_object(name), name), f"builtin:{name}"
+    builtin = name in BUILTIN_OBJECTS and not Path(name).exists()
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # trimesh chatter about textures/materials
-            mesh = contacts.load_mesh(name)
+        mesh = builtin_object(name) if builtin else contacts.load_mesh(name, check=False)
     except FileNotFoundError:
         raise CLIError(f"{name}: no such mesh file (or built-in object: "
                        f"{', '.join(BUILTIN_OBJECTS)})", EXIT_INPUT) from None
-    except Exception as exc:  # trimesh raises many types on bad files
-        raise CLIError(f"{name}: cannot read mesh ({type(exc).__name__}: "
-                       f"{str(exc).splitlines()[0] if str(exc) else 'unreadable'})",
-                       EXIT_INPUT) from None
-    return _warn_open(mesh, name), str(name)
+    except ValueError as exc:   # MeshError: one line naming the file already
+        raise CLIError(str(exc), EXIT_INPUT) from None
+    if factor != 1.0:
+        mesh = mesh.copy()
+        mesh.apply_scale(factor)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", contacts.MeshScaleWarning)
+            contacts.check_mesh(mesh)
+    except contacts.MeshError as exc:
+        raise CLIError(f"{name}: {exc}", EXIT_INPUT) from None
+    for w in caught:   # one plain line naming the file, not Python's warning format
+        warn(f"{name}: {w.message}")
+    label = f"builtin:{name}" if builtin else str(name)
+    return _warn_open(mesh, label), label
 
 
 def _warn_open(mesh, name):
     if not mesh.is_watertight:
-        print(f"warning: {name} is not watertight; the centre of mass falls back to the "
-              "vertex centroid", file=sys.stderr)
+        warn(f"{name} is not watertight; the centre of mass falls back to the vertex centroid")
     return mesh
 
 
-def read_grasps(path: str):
+def read_grasps(path: str, friction: Optional[float] = None, factor: float = 1.0):
+    """A grasp file, points in metres; ``friction`` fills contacts without one."""
     from gqjax.grasp_io import GraspFileError, load_grasps
 
     try:
-        return load_grasps(path)
+        gs = load_grasps(path, friction=friction)
     except GraspFileError as exc:
         raise CLIError(str(exc), EXIT_INPUT) from None
+    if factor != 1.0:
+        gs.points = gs.points * factor
+    return gs
 
 
-# --- progress -------------------------------------------------------------------
+def check_contacts_on_surface(mesh, gs, quiet: bool = False):
+    """Per-grasp distance of the farthest used contact from the surface.
+
+    Returns:
+      ``(distance (N,), off (N,) bool, tol)``; prints one warning line when
+      any grasp is off the surface by more than
+      ``defaults.SURFACE_DISTANCE_TOL_REL`` of the mesh's largest extent.
+    """
+    from gqjax import contacts, defaults
+
+    extent = float(np.max(mesh.extents))
+    tol = defaults.SURFACE_DISTANCE_TOL_REL * extent
+    n_used = int(gs.mask.sum())
+    bar = Progress(n_used, "surface check", not quiet and n_used >= 20_000, unit="contact")
+    try:
+        d = contacts.surface_distance(mesh, gs.points, gs.mask, progress=bar)
+    finally:
+        bar.close()
+    off = np.nan_to_num(d, nan=0.0) > tol
+    if off.any():
+        warn(f"{int(off.sum())} of {gs.n_grasps} grasps have a contact farther than "
+             f"{tol:.3g} m from the mesh surface (up to {np.nanmax(d):.3g} m): wrong units "
+             "(--units), frame or mesh? (columns off_surface, surface_distance)")
+    return d, off, tol
+
+
+# --- warnings, progress ------------------------------------------------------------
+
+_warned: set = set()
+
+
+def warn(message: str):
+    """One ``warning:`` line on stderr, each distinct message once."""
+    if message in _warned:
+        return
+    _warned.add(message)
+    print(f"warning: {message}", file=sys.stderr)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """``warnings.showwarning`` for the CLI: one line, no source path."""
+    warn(str(message).splitlines()[0] if str(message) else category.__name__)
+
 
 class Progress:
-    """A grasps/s progress bar on stderr (tqdm), silent for small jobs."""
+    """A tqdm progress bar on stderr, with rate and ETA.
 
-    def __init__(self, total: int, label: str, enabled: bool = True):
+    Enabled unless ``--quiet``.  In a terminal it redraws every second even
+    between updates (a first chunk includes XLA's compile: tens of seconds
+    with no update); piped to a file it writes a line every 10 s at most.
+    Called as ``progress(done, total)``, the API's progress signature.
+    """
+
+    def __init__(self, total: int, label: str, enabled: bool = True, unit: str = "grasp"):
         self.bar = None
         self.done = 0
-        if enabled and total >= 10_000 and sys.stderr.isatty():
-            from tqdm import tqdm
+        self._stop = None
+        if not enabled or total <= 0:
+            return
+        from tqdm import tqdm
 
-            self.bar = tqdm(total=total, desc=label, unit="grasp", unit_scale=True,
-                            file=sys.stderr)
+        tty = sys.stderr.isatty()
+        self.bar = tqdm(total=int(total), desc=label, unit=unit, unit_scale=True,
+                        file=sys.stderr, mininterval=0.2 if tty else 10.0,
+                        dynamic_ncols=True, leave=False)
+        if tty:
+            import threading
+
+            self._stop = threading.Event()
+
+            def tick():
+                while not self._stop.wait(1.0):
+                    try:
+                        self.bar.refresh()
+                    except Exception:
+                        return
+
+            threading.Thread(target=tick, daemon=True).start()
 
     def __call__(self, done: int, total: int):
         if self.bar is not None:
-            self.bar.update(done - self.done)
-        self.done = done
+            if total != self.bar.total:
+                self.bar.total = int(total)
+            self.bar.update(max(int(done) - self.done, 0))
+        self.done = int(done)
 
     def close(self):
+        if self._stop is not None:
+            self._stop.set()
         if self.bar is not None:
             self.bar.close()
+            self.bar = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+# --- outputs: checked before any work ---------------------------------------------
+
+def check_output(path, kind: str, flag: str = "--out"):
+    """Refuse an output path that cannot be written, before computing.
+
+    Args:
+      path: the path given (None: nothing to check).
+      kind: ``"grasps"`` (.npz/.json/.csv), ``"png"`` or ``"dir"`` (a report
+        folder, created if missing, files in it overwritten).
+      flag: the option, for the message.
+    Raises:
+      CLIError: exit 2, one line.
+    """
+    import os
+
+    from gqjax.grasp_io import FORMATS
+
+    if path is None:
+        return
+    p = Path(path)
+    if kind == "dir":
+        if p.exists() and not p.is_dir():
+            raise CLIError(f"{flag} {p}: exists and is not a folder")
+    else:
+        if p.is_dir():
+            raise CLIError(f"{flag} {p}: is a folder; give a file name")
+        ext = p.suffix.lower()
+        want = FORMATS if kind == "grasps" else (".png",)
+        if ext not in want:
+            raise CLIError(f"{flag} {p}: unknown extension {ext or '(none)'!r} "
+                           f"(use {', '.join(want)})")
+    anc = p.parent if kind != "dir" else p
+    while not anc.exists():
+        anc = anc.parent
+    if not anc.is_dir():
+        raise CLIError(f"{flag} {p}: {anc} is a file, not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise CLIError(f"{flag} {p}: {anc} is not writable")
+
+
+def refuse_if_too_big(estimate: float, what: str, on_device: bool = True):
+    """Exit 2 before the work when ``estimate`` bytes will not fit."""
+    from gqjax.runtime import check_memory
+
+    msg = check_memory(estimate, what, on_device=on_device)
+    if msg:
+        raise CLIError(msg)
 
 
 # --- output helpers ---------------------------------------------------------------
 
 def status_counts(status) -> dict:
+    """Count of grasps carrying each :class:`gqjax.Status` flag (not exclusive)."""
     from gqjax import Status
 
     st = np.asarray(status)
@@ -229,12 +390,54 @@ def status_names(bits: int) -> str:
     return "|".join(names) if names else "-"
 
 
-def print_table(rows: Sequence[Sequence], header: Sequence[str], file=None):
+# Exclusive outcomes of a solve, each grasp in exactly one (README, "Summaries").
+OUTCOMES = (
+    ("converged, force closure",
+     "Q > 0, certified to the tolerance (exact for k-edge cones)"),
+    ("converged, not force closure",
+     "Q <= 0: minus the origin's distance from the wrench space"),
+    ("bounded only",
+     "stopped early (DEGENERATE, MAX_ITERATIONS, CAPACITY): Q is a certified lower bound"),
+    ("invalid input",
+     "NaN/inf, zero normal, bad friction or no contact: no value (null in JSON)"),
+)
+
+
+def outcome_masks(status) -> list:
+    """Boolean masks of the four :data:`OUTCOMES`, in order (they partition)."""
+    from gqjax import Status
+
+    st = np.asarray(status).astype(np.int64)
+    inv = (st & int(Status.INVALID_INPUT)) != 0
+    conv = ((st & int(Status.CONVERGED)) != 0) & ~inv
+    nfc = (st & int(Status.NOT_FORCE_CLOSURE)) != 0
+    return [conv & ~nfc, conv & nfc, ~inv & ~conv, inv]
+
+
+def outcome_counts(status) -> dict:
+    return {name: int(m.sum()) for (name, _), m in zip(OUTCOMES, outcome_masks(status))}
+
+
+def print_outcomes(status, file=None):
+    """The exclusive outcome table, then the flags (a grasp may carry several)."""
+    file = file or sys.stdout
+    counts = outcome_counts(status)
+    print_table([(name, counts[name], meaning) for name, meaning in OUTCOMES],
+                ["outcome", "grasps", "meaning"], file=file, left=(0, 2))
+    flags = {k: v for k, v in status_counts(status).items() if v}
+    print("status flags (a grasp may carry several): "
+          + (", ".join(f"{k} {v}" for k, v in flags.items()) or "none"), file=file)
+
+
+def print_table(rows: Sequence[Sequence], header: Sequence[str], file=None,
+                left: Sequence[int] = ()):
+    """A plain-text table; columns in ``left`` are left-aligned."""
     file = file or sys.stdout
     cells = [[str(c) for c in header]] + [[_cell(c) for c in r] for r in rows]
     width = [max(len(r[j]) for r in cells) for j in range(len(header))]
     for i, r in enumerate(cells):
-        print("  ".join(c.rjust(w) for c, w in zip(r, width)), file=file)
+        print("  ".join(c.ljust(w) if j in left else c.rjust(w)
+                        for j, (c, w) in enumerate(zip(r, width))).rstrip(), file=file)
         if i == 0:
             print("  ".join("-" * w for w in width), file=file)
 
@@ -246,15 +449,18 @@ def _cell(c):
 
 
 def quality_summary(q, seconds: float) -> list:
+    """Rows of the score summary; Q statistics over grasps with a value."""
     v = np.asarray(q.value, float)
-    fc = np.asarray(q.force_closure, bool)
     n = len(v)
-    fin = v[np.isfinite(v)]
-    return [("grasps", n), ("force closure", int(fc.sum())),
-            ("Q max", float(fin.max()) if len(fin) else float("nan")),
-            ("Q median", float(np.median(fin)) if len(fin) else float("nan")),
-            ("gap max", float(np.max(np.asarray(q.upper) - np.asarray(q.lower))[()]
-                              if n else 0.0)),
+    valid = ~outcome_masks(q.status)[3] & np.isfinite(v)
+    fin = v[valid]
+    none = "n/a (no valid grasp)"
+    gap = (np.asarray(q.upper, float) - np.asarray(q.lower, float))[valid]
+    gap = gap[np.isfinite(gap)]
+    return [("grasps", n), ("force closure (certified)", int(np.asarray(q.force_closure).sum())),
+            ("Q max", float(fin.max()) if len(fin) else none),
+            ("Q median", float(np.median(fin)) if len(fin) else none),
+            ("gap max (upper - lower)", float(gap.max()) if len(gap) else none),
             ("seconds", round(seconds, 3)), ("grasps/s", round(n / max(seconds, 1e-9), 1))]
 
 
@@ -263,7 +469,8 @@ def _model_meta(model) -> dict:
     return {"friction": float(np.mean(np.asarray(model.friction))), "cone": model.cone,
             "norm": model.norm, "torque_scale": float(np.asarray(model.torque_scale)),
             "center": c, "soft_finger": None if model.soft_finger is None
-            else float(model.soft_finger), "units": "metres; normals point into the object"}
+            else float(model.soft_finger), "units": "m",
+            "conventions": "points in metres; normals point into the object"}
 
 
 # --- commands ---------------------------------------------------------------------
@@ -272,11 +479,15 @@ def cmd_score(args) -> int:
     import gqjax
     from gqjax.grasp_io import GraspSet, save_grasps
 
+    check_output(args.out, "grasps")
+    check_output(args.histogram, "png", "--histogram")
     cfg = load_config(args.config)
-    mesh, mesh_name = read_mesh(args.mesh)
-    gs = read_grasps(args.grasps)
+    factor = length_factor(args)
+    mesh, mesh_name = read_mesh(args.mesh, factor=factor)
+    gs = read_grasps(args.grasps, friction=args.friction, factor=factor)
     settings = model_settings(cfg, args)
     model = build_model(settings, mesh)
+    dist, off, tol = check_contacts_on_surface(mesh, gs, args.quiet)
     friction = gs.friction if args.friction is None else np.full(gs.mask.shape, args.friction)
     model = model.replace(friction=np.asarray(friction, float))
     sv = solver_settings(cfg, args)
@@ -289,15 +500,17 @@ def cmd_score(args) -> int:
     bar.close()
     meta = dict(gs.meta)
     meta.update({"mesh": mesh_name, "model": _model_meta(model), "gqjax": gqjax.__version__,
-                 "metric": "ferrari_canny"})
-    out = GraspSet.from_quality(gs.points, gs.normals, friction, q, mask=gs.mask, meta=meta)
+                 "metric": "ferrari_canny", "units": "m", "surface_distance_tol": tol})
+    out = GraspSet.from_quality(gs.points, gs.normals, friction, q, mask=gs.mask, meta=meta,
+                                extra={"surface_distance": dist,
+                                       "off_surface": off.astype(np.int32)})
     if args.out:
         save_grasps(args.out, out)
     print(f"scored {gs.n_grasps} grasps of {mesh_name} ({model.norm}, cone {model.cone}, "
           f"mu {meta['model']['friction']:.3g})")
-    print_table(quality_summary(q, dt), ["", "value"])
-    counts = {k: v for k, v in status_counts(q.status).items() if v}
-    print("status: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+    print_table(quality_summary(q, dt) + [("off the surface", int(off.sum()))], ["", "value"],
+                left=(0,))
+    print_outcomes(q.status)
     if args.out:
         print(f"wrote {args.out}")
     if args.histogram:
@@ -311,11 +524,16 @@ def cmd_score(args) -> int:
 def cmd_render(args) -> int:
     from gqjax.render import render_grasp
 
-    mesh, mesh_name = read_mesh(args.mesh)
-    gs = read_grasps(args.grasps)
+    check_output(args.out, "png")
+    load_config(args.config)   # an unknown --config is an error here too
+    factor = length_factor(args)
+    mesh, mesh_name = read_mesh(args.mesh, factor=factor)
+    gs = read_grasps(args.grasps, friction=0.5, factor=factor)  # friction: drawing only
     idx = args.index
     if idx is None:
-        idx = int(np.nanargmax(gs.results["value"])) if "value" in gs.results else 0
+        v = gs.results.get("value")
+        idx = int(np.nanargmax(np.where(np.isfinite(v), v, -np.inf))) \
+            if v is not None and np.isfinite(v).any() else 0
     if not 0 <= idx < gs.n_grasps:
         raise CLIError(f"--index {idx} out of range (file has {gs.n_grasps} grasps)")
     center = gs.meta.get("model", {}).get("center")
@@ -330,12 +548,10 @@ def cmd_render(args) -> int:
     return EXIT_OK
 
 
-def _plan(args, cfg, mesh, mesh_name):
-    import jax
-
-    from gqjax import hands, plan
-
+def plan_options(args, cfg) -> dict:
+    """The planner's settings: config ``plan`` section, overridden by flags."""
     pc = dict(cfg.get("plan", {}) or {})
+    pc.pop("object", None)   # the mesh actually used is recorded instead
     for key in ("hand", "num_seeds", "steps", "seed", "n_contacts"):
         v = getattr(args, key, None)
         if v is not None:
@@ -344,12 +560,25 @@ def _plan(args, cfg, mesh, mesh_name):
     pc.setdefault("num_seeds", 256)
     pc.setdefault("steps", 200)
     pc.setdefault("seed", 0)
+    for key in ("num_seeds", "steps", "n_contacts"):
+        if key in pc and (int(pc[key]) != pc[key] or int(pc[key]) < (0 if key == "steps" else 1)):
+            raise CLIError(f"plan.{key} must be a positive integer, got {pc[key]!r}")
+    from gqjax import defaults
+
+    refuse_if_too_big(int(pc["num_seeds"]) * defaults.PLAN_BYTES_PER_SEED,
+                      f"--seeds {int(pc['num_seeds'])}")
+    return pc
+
+
+def _plan(args, cfg, mesh, mesh_name, pc):
+    import jax
+
+    from gqjax import hands, plan
+
     model = build_model(model_settings(cfg, args), mesh)
     key = jax.random.PRNGKey(int(pc["seed"]))
-    if pc["hand"] == "contacts":
-        res = plan.plan_contacts(mesh, int(pc.get("n_contacts", 3)), model,
-                                 num_seeds=int(pc["num_seeds"]), steps=int(pc["steps"]), key=key)
-    else:
+    hand = None
+    if pc["hand"] != "contacts":
         name = pc["hand"]
         if name in hands.BUILTIN_HANDS:
             hand = getattr(hands, name)()
@@ -359,50 +588,69 @@ def _plan(args, cfg, mesh, mesh_name):
         else:
             raise CLIError(f"unknown hand {name!r} (built-in: {', '.join(hands.BUILTIN_HANDS)}, "
                            "or 'contacts')")
-        res = plan.plan_hand(mesh, hand, model, num_seeds=int(pc["num_seeds"]),
-                             steps=int(pc["steps"]), key=key)
+    bar = Progress(int(pc["steps"]) + 1, "plan (step 1 compiles)", not args.quiet, unit="step")
+    try:
+        if hand is None:
+            res = plan.plan_contacts(mesh, int(pc.get("n_contacts", 3)), model,
+                                     num_seeds=int(pc["num_seeds"]), steps=int(pc["steps"]),
+                                     key=key, progress=bar)
+        else:
+            res = plan.plan_hand(mesh, hand, model, num_seeds=int(pc["num_seeds"]),
+                                 steps=int(pc["steps"]), key=key, progress=bar)
+    finally:
+        bar.close()
     return res, model, pc
 
 
 def _write_plan_report(res, model, pc, mesh, mesh_name, out: Path, top: int) -> list:
+    """Write the report folder (all files or none: built aside, moved in)."""
     import gqjax
-    from gqjax.grasp_io import GraspSet, save_grasps
+    from gqjax.grasp_io import GraspSet, dumps_strict, save_grasps
     from gqjax.render import render_convergence, render_grasp, render_histogram
+    from gqjax.runtime import atomic_output
 
-    out.mkdir(parents=True, exist_ok=True)
     q = res.quality
     value = np.asarray(q.value, float)
     S = len(value)
     meta = {"mesh": mesh_name, "model": _model_meta(model), "gqjax": gqjax.__version__,
-            "planner": {k: v for k, v in pc.items()}}
+            "units": "m", "planner": {k: v for k, v in pc.items()}}
     gs = GraspSet.from_quality(np.asarray(res.points), np.asarray(res.normals),
                                np.full(np.asarray(res.points).shape[:2],
                                        meta["model"]["friction"]), q, meta=meta)
-    save_grasps(out / "grasps.npz", gs)
-    files = [out / "grasps.npz"]
-    files.append(render_histogram({"planned": value, "initial": np.asarray(res.initial_quality)},
-                                  out / "quality_histogram.png", title=f"{mesh_name}: Q"))
-    hist = {}
-    if "best_so_far" in res.history:
-        hist["best"] = res.history["best_so_far"]
-    if "quality" in res.history:
-        qh = np.asarray(res.history["quality"], float)
-        hist["median"] = np.nanmedian(np.where(np.isfinite(qh), qh, np.nan), axis=1)
-    files.append(render_convergence(hist or res.history, out / "convergence.png",
-                                    title="planner convergence"))
-    center = None if model.center is None else np.asarray(model.center)
-    for i in range(min(top, S)):
-        files.append(render_grasp(mesh, np.asarray(res.points[i]), np.asarray(res.normals[i]),
-                                  out / f"grasp_{i}.png", friction=meta["model"]["friction"],
-                                  direction=np.asarray(q.direction[i]), center=center,
-                                  title=f"{mesh_name} #{i}  Q = {value[i]:.4g}"))
-    summary = {"mesh": mesh_name, "seeds": S, "force_closure": int(np.sum(value > 0)),
-               "best_q": float(value[0]), "median_q": float(np.median(value)),
-               "wall_time_s": float(res.wall_time), "status": status_counts(q.status),
-               "model": meta["model"], "planner": meta["planner"]}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
-    files.append(out / "summary.json")
-    return files
+    names = []
+    with atomic_output(out, directory=True) as tmp:
+        save_grasps(tmp / "grasps.npz", gs)
+        names.append("grasps.npz")
+        render_histogram({"planned": value, "initial": np.asarray(res.initial_quality)},
+                         tmp / "quality_histogram.png", title=f"{mesh_name}: Q")
+        names.append("quality_histogram.png")
+        render_convergence(res.history, tmp / "convergence.png",
+                           title=f"planner convergence on {mesh_name}")
+        names.append("convergence.png")
+        center = None if model.center is None else np.asarray(model.center)
+        tips = getattr(res, "tips", None)
+        wrist = getattr(res, "wrist_pos", None)
+        for i in range(min(top, S)):
+            render_grasp(mesh, np.asarray(res.points[i]), np.asarray(res.normals[i]),
+                         tmp / f"grasp_{i}.png", friction=meta["model"]["friction"],
+                         direction=np.asarray(q.direction[i]), center=center,
+                         tips=None if tips is None else np.asarray(tips[i]),
+                         wrist=None if wrist is None else np.asarray(wrist[i]),
+                         title=f"{mesh_name} #{i}  Q = {value[i]:.4g}")
+            names.append(f"grasp_{i}.png")
+        valid = ~outcome_masks(q.status)[3] & np.isfinite(value)
+        summary = {"mesh": mesh_name, "seeds": S,
+                   "force_closure": int(np.asarray(q.force_closure).sum()),
+                   "best_q": float(value[valid].max()) if valid.any() else None,
+                   "median_q": float(np.median(value[valid])) if valid.any() else None,
+                   "wall_time_s": float(res.wall_time), "units": "m",
+                   "outcomes": outcome_counts(q.status),
+                   "outcome_meanings": dict(OUTCOMES),
+                   "status_flags": status_counts(q.status),
+                   "model": meta["model"], "planner": meta["planner"]}
+        (tmp / "summary.json").write_text(dumps_strict(summary, indent=2, default=str))
+        names.append("summary.json")
+    return [out / n for n in names]
 
 
 def _print_plan(res, mesh_name, top: int):
@@ -415,13 +663,18 @@ def _print_plan(res, mesh_name, top: int):
     print(f"best grasps on {mesh_name} ({len(value)} seeds, {res.wall_time:.1f} s incl. "
           "compilation):")
     print_table(rows, ["rank", "Q (certified)", "upper", "force closure", "iters", "status"])
+    print(f"all {len(value)} seeds:")
+    print_outcomes(q.status)
 
 
 def cmd_plan(args) -> int:
+    check_output(args.out, "dir")
     cfg = load_config(args.config or "planner")
+    pc = plan_options(args, cfg)
     mesh, mesh_name = read_mesh(args.mesh, default=(cfg.get("plan") or {}).get("object",
-                                                                              "cylinder"))
-    res, model, pc = _plan(args, cfg, mesh, mesh_name)
+                                                                              "cylinder"),
+                                factor=length_factor(args))
+    res, model, pc = _plan(args, cfg, mesh, mesh_name, pc)
     _print_plan(res, mesh_name, args.top)
     files = _write_plan_report(res, model, pc, mesh, mesh_name, Path(args.out), args.top)
     print(f"wrote {len(files)} files to {args.out}/")
@@ -429,13 +682,15 @@ def cmd_plan(args) -> int:
 
 
 def cmd_demo(args) -> int:
+    check_output(args.out, "dir")
     cfg = load_config(args.config or "demo")
+    pc = plan_options(args, cfg)
     mesh, mesh_name = read_mesh(None, default=(cfg.get("plan") or {}).get("object",
                                                                          "cylinder"))
     print(f"gqjax demo: planning grasps with the built-in "
-          f"{(cfg.get('plan') or {}).get('hand', 'three_finger')} hand on "
-          f"{mesh_name} (first run compiles; expect a minute or two on a CPU)")
-    res, model, pc = _plan(args, cfg, mesh, mesh_name)
+          f"{pc['hand']} hand on {mesh_name} (the first run compiles, a minute or two "
+          "on a CPU; later runs load the compiled programs from the cache)")
+    res, model, pc = _plan(args, cfg, mesh, mesh_name, pc)
     _print_plan(res, mesh_name, args.top)
     files = _write_plan_report(res, model, pc, mesh, mesh_name, Path(args.out), args.top)
     print(f"report: {args.out}/ ({', '.join(f.name for f in files)})")
@@ -450,27 +705,45 @@ def cmd_ows(args) -> int:
         from gqjax.object_wrench_space import object_wrench_space, ows_quality
     except ImportError as exc:
         raise CLIError(f"object wrench space unavailable: {exc}", EXIT_MISSING) from None
+    from gqjax import defaults
+
+    check_output(args.out, "grasps")
+    if args.out and args.grasps is None:
+        raise CLIError("--out needs --grasps (the OWS alone writes no file)")
     cfg = load_config(args.config)
-    mesh, mesh_name = read_mesh(args.mesh)
+    factor = length_factor(args)
+    mesh, mesh_name = read_mesh(args.mesh, factor=factor)
+    gs = None if args.grasps is None else read_grasps(args.grasps, friction=args.friction,
+                                                      factor=factor)
+    points = 3 * len(mesh.faces) * (args.cone_samples + 1)   # Eq. 6: per face corner
+    refuse_if_too_big(points * defaults.OWS_BYTES_PER_POINT,
+                      f"--cone-samples {args.cone_samples} on {len(mesh.faces)} faces "
+                      f"({points} wrenches)", on_device=False)
     settings = model_settings(cfg, args)
     model = build_model(settings, mesh)
-    V = object_wrench_space(mesh, float(settings["friction"]), center=model.center,
-                            torque_scale=float(np.asarray(model.torque_scale)),
-                            cone_samples=args.cone_samples)
-    print(f"OWS of {mesh_name}: {len(V)} hull vertices")
-    if args.grasps is None:
+    t0 = time.perf_counter()
+    with Progress(1, "OWS hull (Qhull)", not args.quiet, unit="hull") as bar:
+        V = object_wrench_space(mesh, float(settings["friction"]), center=model.center,
+                                torque_scale=float(np.asarray(model.torque_scale)),
+                                cone_samples=args.cone_samples)
+        bar(1, 1)
+    print(f"OWS of {mesh_name}: {len(V)} hull vertices ({time.perf_counter() - t0:.1f} s)")
+    if gs is None:
         return EXIT_OK
-    gs = read_grasps(args.grasps)
+    dist, off, tol = check_contacts_on_surface(mesh, gs, args.quiet)
     t0 = time.perf_counter()
     q = ows_quality(gs.points, gs.normals, model.replace(friction=gs.friction), V)
     q.value.block_until_ready()
     dt = time.perf_counter() - t0
-    print_table(quality_summary(q, dt), ["Q_OWS", "value"])
+    print_table(quality_summary(q, dt) + [("off the surface", int(off.sum()))],
+                ["Q_OWS", "value"], left=(0,))
+    print_outcomes(q.status)
     if args.out:
         meta = dict(gs.meta, mesh=mesh_name, model=_model_meta(model), metric="ows_quality",
-                    gqjax=gqjax.__version__)
-        save_grasps(args.out, GraspSet.from_quality(gs.points, gs.normals, gs.friction, q,
-                                                    mask=gs.mask, meta=meta))
+                    gqjax=gqjax.__version__, units="m", surface_distance_tol=tol)
+        save_grasps(args.out, GraspSet.from_quality(
+            gs.points, gs.normals, gs.friction, q, mask=gs.mask, meta=meta,
+            extra={"surface_distance": dist, "off_surface": off.astype(np.int32)}))
         print(f"wrote {args.out}")
     return EXIT_OK
 
@@ -480,24 +753,51 @@ def cmd_validate(args) -> int:
         from gqjax.validate import simulate
     except ImportError as exc:
         raise CLIError(f"physics validation unavailable: {exc}", EXIT_MISSING) from None
+    check_output(args.out, "grasps")
     cfg = load_config(args.config)
-    mesh, mesh_name = read_mesh(args.mesh)
-    gs = read_grasps(args.grasps)
+    factor = length_factor(args)
+    mesh, mesh_name = read_mesh(args.mesh, factor=factor)
     friction = float(model_settings(cfg, args)["friction"])
+    gs = read_grasps(args.grasps, friction=friction, factor=factor)
+    _, off, _ = check_contacts_on_surface(mesh, gs, args.quiet)
     t0 = time.perf_counter()
-    res = simulate(mesh, (gs.points, gs.normals), friction=friction)
+    with Progress(1, "MJX simulation (compiles first)", not args.quiet, unit="batch") as bar:
+        res = simulate(mesh, (gs.points, gs.normals), friction=friction, mask=gs.mask)
+        bar(1, 1)
     dt = time.perf_counter() - t0
     ok = np.asarray(res.success, bool)
-    print(f"validated {len(ok)} grasps of {mesh_name} in MJX: {int(ok.sum())} succeeded "
-          f"({dt:.1f} s)")
+    st = res.settings
+    mm, deg = 1e3 * float(st["max_displacement"]), float(np.degrees(st["max_rotation"]))
+    print(f"validated {len(ok)} grasps of {mesh_name} in MJX: {int(ok.sum())} succeeded, "
+          f"{len(ok) - int(ok.sum())} failed ({dt:.1f} s incl. compilation)")
+    print(f"success test: fingertip spheres squeeze with {float(st['squeeze_force']):.3g} N each "
+          f"({float(st['squeeze_ratio']):g} x the object's weight, mass "
+          f"{float(st['mass']):.3g} kg, friction {friction:g}); the squeeze and then each of "
+          f"6 disturbances of {float(st['disturbance_force']):.3g} N "
+          f"({float(st['disturbance_ratio']):g} x weight, along +-x, +-y, +-z) must move the "
+          f"object's centre of mass less than {mm:.3g} mm and turn it less than {deg:.3g} deg")
+    disp = np.asarray(res.displacement, float)
+    rot = np.asarray(res.rotation, float)
+    if len(ok):
+        print(f"worst-direction displacement median {1e3 * np.median(disp.max(axis=1)):.3g} mm, "
+              f"rotation median {np.degrees(np.median(rot.max(axis=1))):.3g} deg; "
+              f"held in all 6 directions: {int(np.asarray(res.held).all(axis=1).sum())}")
+    print("note: Q > 0 (force closure) says some finger forces resist every wrench; the "
+          "simulation tests this fixed squeeze only, so force-closure grasps can fail it")
     if args.out:
         from gqjax.grasp_io import GraspSet, save_grasps
 
         extra = {"sim_success": ok.astype(np.int32),
-                 "sim_displacement": np.asarray(res.displacement, float),
-                 "sim_rotation": np.asarray(res.rotation, float)}
+                 "sim_displacement": disp, "sim_rotation": rot,
+                 "off_surface": off.astype(np.int32)}
+        meta = dict(gs.meta, units="m", simulation={
+            "displacement_units": "m", "rotation_units": "rad",
+            "max_displacement_m": float(st["max_displacement"]),
+            "max_rotation_rad": float(st["max_rotation"]),
+            "squeeze_force_n": float(st["squeeze_force"]),
+            "disturbance_force_n": float(st["disturbance_force"])})
         save_grasps(args.out, GraspSet(gs.points, gs.normals, gs.mask, gs.friction,
-                                       dict(gs.results, **extra), gs.meta))
+                                       dict(gs.results, **extra), meta))
         print(f"wrote {args.out}")
     return EXIT_OK
 
@@ -505,10 +805,25 @@ def cmd_validate(args) -> int:
 def cmd_common_grasp(args) -> int:
     from gqjax.common_grasp import search
 
+    from math import comb
+
+    from gqjax import defaults
+
     cfg = load_config(args.config or "seed003")
     if len(args.meshes) < 2:
         raise CLIError("common-grasp needs at least two meshes")
-    meshes = [read_mesh(m)[0] for m in args.meshes]
+    if args.fingers < 3:
+        raise CLIError(f"--fingers must be >= 3, got {args.fingers}")
+    per = comb(args.vertices, args.fingers) * (
+        defaults.COMMON_GRASP_BYTES_PER_FINGER * args.fingers
+        + defaults.COMMON_GRASP_BYTES_PER_CANDIDATE)
+    refuse_if_too_big(len(args.meshes) * per,
+                      f"--vertices {args.vertices} with {args.fingers} fingers "
+                      f"(C({args.vertices}, {args.fingers}) = "
+                      f"{comb(args.vertices, args.fingers):.3g} candidates per object)",
+                      on_device=False)
+    factor = length_factor(args)
+    meshes = [read_mesh(m, factor=factor)[0] for m in args.meshes]
     names = [str(m) for m in args.meshes]
     settings = model_settings(cfg, args)
     from gqjax import GraspModel
@@ -519,8 +834,24 @@ def cmd_common_grasp(args) -> int:
     except ValueError as exc:
         raise CLIError(str(exc)) from exc
     t0 = time.perf_counter()
-    res = search(meshes, args.fingers, model, vertices=args.vertices, q_min=args.q_min,
-                 seed=args.seed)
+    bars = {}
+
+    def progress(stage, done, total):
+        # One bar per stage of the search (enumeration, scoring, joining...).
+        if stage not in bars:
+            for b in bars.values():
+                b.close()
+            bars[stage] = Progress(total, stage, not args.quiet, unit="item")
+        bars[stage](done, total)
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # numpy chatter, not the user's
+            res = search(meshes, args.fingers, model, vertices=args.vertices, q_min=args.q_min,
+                         seed=args.seed, progress=progress)
+    finally:
+        for b in bars.values():
+            b.close()
     dt = time.perf_counter() - t0
     rows = []
     for i, r in enumerate(np.asarray(res.cover)):
@@ -545,9 +876,15 @@ def cmd_bench(args) -> int:
     if args.suite not in suites:
         raise CLIError(f"unknown suite {args.suite!r} (have: {', '.join(suites)})")
     suite = suites[args.suite]
-    batch = int(args.batch or suite.get("batch", 1024))
+    batch = int(args.batch if args.batch is not None else suite.get("batch", 1024))
+    from gqjax import defaults
+
+    refuse_if_too_big(batch * defaults.BENCH_BYTES_PER_GRASP, f"--batch {batch}",
+                      on_device=False)
     rng = np.random.default_rng(0)
     rows = []
+    bar = Progress(len(suite["workloads"]), f"bench {args.suite}", not args.quiet,
+                   unit="workload")
     for name, (m, cone, norm, mu, tol) in suite["workloads"].items():
         p = rng.normal(size=(batch, m, 3))
         p /= np.linalg.norm(p, axis=-1, keepdims=True)
@@ -562,6 +899,8 @@ def cmd_bench(args) -> int:
         steady = time.perf_counter() - t0
         rows.append((name, batch, round(max(first - steady, 0.0), 2), round(steady, 4),
                      round(batch / steady), int(np.sum(np.asarray(q.status) & 1))))
+        bar(len(rows), len(suite["workloads"]))
+    bar.close()
     dev = jax.devices()[0]
     print(f"device: {getattr(dev, 'device_kind', dev)} ({jax.default_backend()}), "
           f"jax {jax.__version__}, gqjax {gqjax.__version__}; sphere grasps, random")
@@ -586,25 +925,74 @@ EXAMPLES = {
 }
 
 
+def _positive_int(text):
+    """argparse type: an integer >= 1 (one-line error otherwise)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return v
+
+
+def _nonneg_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return v
+
+
+def _positive_float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
+    if not (np.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
 def _model_flags(p):
-    g = p.add_argument_group("grasp model (override --config)")
-    g.add_argument("--friction", type=float, help="friction coefficient mu > 0")
+    g = p.add_argument_group("grasp model", "override --config; defaults: the config's, "
+                             "else friction 0.5, cone exact, norm l1, torque-scale radius, "
+                             "center com")
+    g.add_argument("--friction", type=_positive_float,
+                   help="friction coefficient mu > 0; replaces a grasp file's friction and "
+                        "fills files that have none")
     g.add_argument("--cone", help="'exact' or k (edges of the inscribed pyramid)")
     g.add_argument("--norm", choices=["l1", "linf", "linf0"], help="wrench-space norm")
     g.add_argument("--torque-scale", dest="torque_scale",
                    help="'radius' (1 / max vertex distance) or a number")
-    g.add_argument("--center", help="'com', 'origin' or x,y,z (torque centre)")
+    g.add_argument("--center", help="'com', 'origin' or x,y,z (torque centre, metres)")
     g.add_argument("--soft-finger", dest="soft_finger", type=float,
                    help="torsional friction gamma")
 
 
+def _unit_flags(p):
+    from gqjax.contacts import UNITS
+
+    g = p.add_argument_group("units (results are always in metres)")
+    g.add_argument("--units", choices=list(UNITS), default="m",
+                   help="length unit of the mesh file and of the grasp file's points")
+    g.add_argument("--scale", type=_positive_float,
+                   help="extra factor applied to the mesh and the points after --units "
+                        "(default: none)")
+
+
 def _plan_flags(p):
-    p.add_argument("--hand", help="three_finger, parallel_jaw, or 'contacts' (free fingertips)")
-    p.add_argument("--contacts", dest="n_contacts", type=int, help="fingertips for --hand contacts")
-    p.add_argument("--seeds", dest="num_seeds", type=int, help="seeds optimised in parallel")
-    p.add_argument("--steps", type=int, help="optimiser steps")
-    p.add_argument("--seed", type=int, help="PRNG seed")
-    p.add_argument("--top", type=int, default=5, help="grasps printed and drawn")
+    p.add_argument("--hand", help="three_finger, parallel_jaw, or 'contacts' (free fingertips) "
+                                  "(default: from the config, three_finger)")
+    p.add_argument("--contacts", dest="n_contacts", type=_positive_int,
+                   help="fingertips for --hand contacts (default: from the config, 3)")
+    p.add_argument("--seeds", dest="num_seeds", type=_positive_int,
+                   help="seeds optimised in parallel (default: from the config)")
+    p.add_argument("--steps", type=_nonneg_int, help="optimiser steps (default: from the config)")
+    p.add_argument("--seed", type=int, help="PRNG seed (default: from the config, 0)")
+    p.add_argument("--top", type=_nonneg_int, default=5, help="grasps printed and drawn")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -612,6 +1000,17 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Examples kept as written; ``(default: X)`` shown where there is one."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if ("%(default)" in text or "default:" in text or action.default in (None, False)
+                or action.default is argparse.SUPPRESS):
+            return text
+        return text + " (default: %(default)s)"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -623,17 +1022,23 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="examples:\n  gqjax demo\n  gqjax score mesh.obj grasps.npz --out scored.npz\n"
                "  gqjax render mesh.obj scored.npz --out grasp.png\n\n"
                "exit codes: 0 ok, 1 internal error, 2 bad arguments, 3 bad input file, "
-               "4 missing capability")
+               "4 missing capability, 130 interrupted (Ctrl-C)\n"
+               f"compiled programs are cached in {_cache_dir_text()} "
+               "(--no-cache or GQJAX_CACHE_DIR=0 turns it off)")
     ap.add_argument("--version", action="version", version=f"gqjax {__version__}")
     ap.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
     def add(name, fn, help_):
         p = sub.add_parser(name, help=help_, description=help_,
-                           formatter_class=argparse.RawDescriptionHelpFormatter,
+                           formatter_class=_Formatter,
                            epilog="examples:\n  " + EXAMPLES[name])
         p.add_argument("--config", help=f"YAML file or preset ({', '.join(preset_names())})")
         p.add_argument("--debug", action="store_true", help="show tracebacks")
+        p.add_argument("--quiet", action="store_true", help="no progress bars")
+        p.add_argument("--no-cache", dest="no_cache", action="store_true",
+                       help="do not use the persistent compilation cache "
+                            f"({_cache_dir_text()})")
         p.set_defaults(func=fn)
         return p
 
@@ -647,61 +1052,128 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("mesh", help="mesh file (OBJ, STL, PLY, GLB, OFF, ...) or built-in object")
     p.add_argument("grasps", help="grasp file (.npz, .json, .csv)")
     _model_flags(p)
-    p.add_argument("--tol", type=float, help="relative gap for exact cones")
-    p.add_argument("--max-iters", dest="max_iters", type=int, help="hull-growth iterations")
+    _unit_flags(p)
+    p.add_argument("--tol", type=_positive_float,
+                   help="relative gap for exact cones (default: the engine's, 1e-4 in float32)")
+    p.add_argument("--max-iters", dest="max_iters", type=_positive_int,
+                   help="hull-growth iterations (default: the engine's)")
     p.add_argument("--out", help="write the grasps with results (.npz, .json, .csv)")
     p.add_argument("--histogram", help="write a Q histogram PNG")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = add("plan", cmd_plan, "plan grasps on a mesh (hand-level or contact-level)")
     p.add_argument("mesh", nargs="?", help="mesh file or built-in object (default: config)")
     _plan_flags(p)
     _model_flags(p)
+    _unit_flags(p)
     p.add_argument("--out", default="gqjax_plan", help="report folder")
 
     p = add("ows", cmd_ows, "object wrench space of a mesh, and Q_OWS of grasps")
-    p.add_argument("mesh")
+    p.add_argument("mesh", help="mesh file or built-in object")
     p.add_argument("--grasps", help="grasp file to score against the OWS")
-    p.add_argument("--cone-samples", dest="cone_samples", type=int, default=8)
+    p.add_argument("--cone-samples", dest="cone_samples", type=_positive_int, default=8,
+                   help="friction-cone edges sampled per contact point of the surface")
     _model_flags(p)
-    p.add_argument("--out", help="write Q_OWS results")
+    _unit_flags(p)
+    p.add_argument("--out", help="write Q_OWS results (.npz, .json, .csv)")
 
     p = add("validate", cmd_validate, "simulate grasps in MuJoCo MJX under disturbances")
-    p.add_argument("mesh")
-    p.add_argument("grasps")
+    p.add_argument("mesh", help="mesh file or built-in object")
+    p.add_argument("grasps", help="grasp file (.npz, .json, .csv)")
     _model_flags(p)
+    _unit_flags(p)
     p.add_argument("--out", help="write the grasps with simulation results")
 
     p = add("common-grasp", cmd_common_grasp,
             "search grasps common to several objects (seed 003, 3D-OCOG)")
-    p.add_argument("meshes", nargs="+")
-    p.add_argument("--fingers", type=int, default=3, help="fingers n >= 3")
-    p.add_argument("--vertices", type=int, default=450, help="candidate contacts per object")
+    p.add_argument("meshes", nargs="+", help="two or more mesh files or built-in objects")
+    p.add_argument("--fingers", type=_positive_int, default=3, help="fingers n >= 3")
+    p.add_argument("--vertices", type=_positive_int, default=450,
+                   help="candidate contacts per object")
     p.add_argument("--q-min", dest="q_min", type=float, default=0.1, help="least quality kept")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the surface sampling")
     _model_flags(p)
+    _unit_flags(p)
 
     p = add("bench", cmd_bench, "engine throughput on this machine")
-    p.add_argument("--suite", default="quick")
-    p.add_argument("--batch", type=int)
+    p.add_argument("--suite", default="quick",
+                   help="workload suite of configs/bench.yaml (quick, engine)")
+    p.add_argument("--batch", type=_positive_int,
+                   help="grasps per workload (default: the suite's)")
 
     p = add("render", cmd_render, "draw a grasp (contacts, cones, weakest wrench) on a mesh")
-    p.add_argument("mesh")
-    p.add_argument("grasps")
-    p.add_argument("--index", type=int, help="grasp to draw (default: best by value)")
+    p.add_argument("mesh", help="mesh file or built-in object")
+    p.add_argument("grasps", help="grasp file (.npz, .json, .csv)")
+    p.add_argument("--index", type=_nonneg_int, help="grasp to draw (default: best by value)")
     p.add_argument("--out", default="grasp.png", help="PNG path")
+    _unit_flags(p)
     return ap
 
 
+def _cache_dir_text() -> str:
+    from gqjax.runtime import default_cache_dir
+
+    return str(default_cache_dir()).replace(str(Path.home()), "~")
+
+
+def _setup_cache(args):
+    """The persistent compilation cache, on unless turned off or set by the user."""
+    import jax
+
+    from gqjax import runtime
+
+    if args.no_cache or runtime.cache_disabled_by_env():
+        return None
+    if jax.config.jax_compilation_cache_dir:   # the user's own JAX setting wins
+        return jax.config.jax_compilation_cache_dir
+    return runtime.enable_compilation_cache()
+
+
+def _quiet_imports(command: str):
+    """Import MJX with its stdout chatter swallowed (it prints "Failed to
+    import warp" on every import without NVIDIA Warp, into our tables)."""
+    if command not in ("demo", "plan", "validate"):
+        return
+    import contextlib
+    import io
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        try:
+            import mujoco.mjx  # noqa: F401
+        except Exception:  # reported where it is used
+            pass
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the CLI.
+
+    Args:
+      argv: arguments (default ``sys.argv[1:]``).  Called without them (the
+        ``gqjax`` script, ``python -m gqjax.cli``), Ctrl-C exits at once with
+        130 and deletes partial outputs; called with a list (tests, embedding)
+        the process's signal handling is left alone.
+    Returns:
+      the exit code.
+    """
+    interactive = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
+    command = next((a for a in argv if not a.startswith("-")), "")
+    if interactive:
+        from gqjax.runtime import install_interrupt_handler
+
+        install_interrupt_handler(
+            lambda: f"gqjax {command}: interrupted; no partial output left".replace("  ", " "))
     ap = build_parser()
     args = ap.parse_args(argv)
     if args.command is None:
         ap.print_help()
         return EXIT_USAGE
     debug = args.debug or "--debug" in argv
+    warnings.showwarning = _show_warning
+    # center_of_mass warns about open meshes again; read_mesh said it once.
+    warnings.filterwarnings("ignore", message="mesh is not watertight")
     try:
+        _setup_cache(args)
+        _quiet_imports(args.command)
         return int(args.func(args) or EXIT_OK)
     except CLIError as exc:
         if debug:
@@ -711,6 +1183,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except KeyboardInterrupt:
         print(f"gqjax {args.command}: interrupted", file=sys.stderr)
         return 130
+    except MemoryError:
+        print(f"gqjax {args.command}: error: out of memory; ask for less (fewer grasps, "
+              "seeds or samples)", file=sys.stderr)
+        return EXIT_USAGE
     except Exception as exc:  # the one-line contract: no traceback without --debug
         if debug:
             raise

@@ -12,8 +12,11 @@ from gqjax import cli
 from gqjax.grasp_io import GraspSet, load_grasps, save_grasps
 
 
-def _box_grasps(path):
-    """16 antipodal-ish 4-contact grasps on the built-in 60 x 40 x 80 mm box, one NaN row (3)."""
+def _box_grasps(path, friction=True):
+    """16 antipodal-ish 4-contact grasps on the built-in 60 x 40 x 80 mm box, one NaN row (3).
+
+    ``friction=False`` writes no friction at all (the CLI's --friction fills it).
+    """
     hx, hy = 0.03, 0.02
     pts = np.array([
         [[hx, 0.01, 0.01], [hx, -0.01, -0.01], [-hx, 0.01, -0.01], [-hx, -0.01, 0.01]],
@@ -30,7 +33,11 @@ def _box_grasps(path):
     # m=4 grasps runs in the suite's shared 16-grasp program (k=8, L1).
     pts = np.concatenate([pts] + [pts[:3]] * 4)
     nrm = np.concatenate([nrm] + [nrm[:3]] * 4)
-    save_grasps(path, GraspSet(pts, nrm, True, 0.5, meta={"mesh": "box"}))
+    gs = GraspSet(pts, nrm, True, 0.5, meta={"mesh": "box"})
+    if not friction:
+        np.savez(path, points=gs.points, normals=gs.normals)
+        return path
+    save_grasps(path, gs)
     return path
 
 
@@ -42,14 +49,30 @@ def test_version(capsys):
 
 
 def test_score_and_render(tmp_path, capsys):
-    grasps = _box_grasps(tmp_path / "g.csv")
+    grasps = _box_grasps(tmp_path / "g.npz", friction=False)   # --friction fills it
     out = tmp_path / "scored.json"
-    rc = cli.main(["score", "box", str(grasps), "--cone", "8", "--out", str(out),
-                   "--histogram", str(tmp_path / "h.png"), "--quiet"])
+    rc = cli.main(["score", "box", str(grasps), "--cone", "8", "--friction", "0.5",
+                   "--out", str(out), "--histogram", str(tmp_path / "h.png"), "--quiet"])
     text = capsys.readouterr().out
     assert rc == 0, text
     assert "scored 16 grasps" in text and "INVALID_INPUT 1" in text
+    # Exclusive outcomes: each grasp counted once, and they add up.
+    counts = {name: int(line.split()[len(name.split())])
+              for line in text.splitlines() for name, _ in cli.OUTCOMES
+              if line.startswith(name + " ")}
+    assert sum(counts.values()) == 16 and counts["invalid input"] == 1, text
+    assert "off the surface" in text
+    import json
+
+    def refuse(c):
+        raise ValueError(f"non-strict JSON constant {c}")
+    doc = json.loads(out.read_text(), parse_constant=refuse)
+    assert doc["grasps"][3]["result"]["value"] is None        # null, and the status says why
+    assert doc["grasps"][3]["result"]["status"] & 32
+    assert doc["meta"]["units"] == "m"
     g = load_grasps(out)
+    assert not g.results["off_surface"].any()                  # contacts lie on the box
+    assert np.nanmax(g.results["surface_distance"]) < 1e-9
     st = g.results["status"]
     assert st[3] & 32 and np.isneginf(g.results["value"][3])   # NaN row flagged, not NaN
     assert g.results["value"][0] > 0 and g.results["force_closure"][0]
@@ -122,8 +145,14 @@ def test_demo_end_to_end(tmp_path, capsys):
     assert "best grasps on" in text and "Q (certified)" in text
     import json
 
-    summary = json.loads((out / "summary.json").read_text())
+    def refuse(c):
+        raise ValueError(f"non-strict JSON constant {c}")
+    summary = json.loads((out / "summary.json").read_text(), parse_constant=refuse)
     assert summary["seeds"] == 8 and summary["planner"]["steps"] == 5
+    assert summary["mesh"] == "builtin:cylinder" and "object" not in summary["planner"]
+    assert sum(summary["outcomes"].values()) == 8            # exclusive, unlike the flags
+    assert "all 8 seeds:" in text and "converged, force closure" in text
+    assert not [p for p in out.parent.iterdir() if "partial" in p.name]
     for name in ("quality_histogram.png", "convergence.png", "grasp_0.png", "grasp_1.png"):
         assert (out / name).stat().st_size > 5000, name
     g = load_grasps(out / "grasps.npz")
@@ -161,3 +190,202 @@ def test_textured_obj_and_open_mesh_warning(tmp_path, capsys):
     open_mesh, _ = cli.read_mesh("open_cylinder")
     assert not open_mesh.is_watertight
     assert "not watertight" in capsys.readouterr().err
+
+
+# --- issue 22: what a robotics user meets -------------------------------------------
+
+def _run(argv, capsys):
+    """cli.main's exit code and stderr (argparse errors included)."""
+    try:
+        rc = cli.main(argv)
+    except SystemExit as exc:
+        rc = exc.code
+    return rc, capsys.readouterr().err.strip()
+
+
+def _one_line(err):
+    lines = [ln for ln in err.splitlines() if not ln.startswith("warning:")]
+    return len(lines) == 1 and "Traceback" not in err
+
+
+def test_units_warning_names_the_likely_unit(tmp_path, capsys):
+    from gqjax.surface import builtin_object
+
+    big = builtin_object("box")
+    big.apply_scale(25.0)                      # 2 m: a box in cm, read as metres
+    path = tmp_path / "big.stl"
+    big.export(path)
+    mesh, _ = cli.read_mesh(str(path))
+    err = capsys.readouterr().err
+    assert "2 m across" in err and "--units cm" in err and len(err.splitlines()) == 1
+    mesh, _ = cli.read_mesh(str(path), factor=0.01)
+    assert capsys.readouterr().err == ""        # 2 cm: plausible, no warning
+    assert np.max(mesh.extents) == pytest.approx(0.02)
+    tiny = builtin_object("box")
+    tiny.apply_scale(1e-3)
+    from gqjax import contacts
+    with pytest.warns(contacts.MeshScaleWarning, match="small"):   # the API warns too
+        contacts.load_mesh(tiny)
+
+
+def test_contacts_off_the_surface_are_flagged(capsys):
+    from gqjax.grasp_io import GraspSet
+    from gqjax.surface import builtin_object
+
+    box = builtin_object("box")
+    pts = np.array([[[0.03, 0, 0], [-0.03, 0, 0]],          # on the faces
+                    [[0.03, 0, 0], [0.0, 0.0, 0.001]],      # one contact at the centre
+                    [[np.nan, 0, 0], [-0.03, 0, 0]]])       # invalid: not counted here
+    gs = GraspSet(pts, -pts, True, 0.5)
+    d, off, tol = cli.check_contacts_on_surface(box, gs, quiet=True)
+    assert off.tolist() == [False, True, False] and np.isnan(d[2])
+    assert d[1] == pytest.approx(0.02, abs=1e-6)   # the y = +-20 mm faces and tol == pytest.approx(0.0016)
+    err = capsys.readouterr().err
+    assert "1 of 3 grasps have a contact farther than" in err and "--units" in err
+
+
+def test_degenerate_and_corrupt_meshes_refused_the_same_everywhere(tmp_path, capsys):
+    line = tmp_path / "line.obj"
+    line.write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n")
+    bad = tmp_path / "bad.obj"
+    bad.write_bytes(b"v 1 2\nf x y\n\xff\xfe\x00")
+    g = _box_grasps(tmp_path / "g.npz")
+    for mesh, needle in ((line, "degenerate mesh"), (bad, "cannot parse")):
+        for argv in (["score", str(mesh), str(g)], ["render", str(mesh), str(g)],
+                     ["validate", str(mesh), str(g)], ["ows", str(mesh)],
+                     ["plan", str(mesh), "--out", str(tmp_path / "p")],
+                     ["common-grasp", str(mesh), "box"]):
+            rc, err = _run(argv + ["--quiet"], capsys)
+            assert rc == 3 and needle in err and _one_line(err), (argv, err)
+            assert "ModuleNotFoundError" not in err
+    assert not (tmp_path / "p").exists()
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["score", "box", "G", "--out", "o.txt"], "unknown extension '.txt'"),
+    (["score", "box", "G", "--out", "sub"], "is a folder"),
+    (["score", "box", "G", "--histogram", "h.jpg"], "unknown extension"),
+    (["plan", "box", "--out", "afile"], "exists and is not a folder"),
+    (["demo", "--out", "afile/report"], "is a file, not a folder"),
+    (["render", "box", "G", "--out", "g.pdf"], "unknown extension"),
+    (["ows", "box", "--out", "o.npz"], "--out needs --grasps"),
+    (["plan", "box", "--seeds", "100000000"], "needs about"),
+    (["demo", "--seeds", "100000000"], "needs about"),
+    (["bench", "--batch", "100000000000"], "needs about"),
+    (["ows", "box", "--cone-samples", "100000000"], "needs about"),
+    (["common-grasp", "box", "sphere", "--vertices", "1000000"], "needs about"),
+    (["bench", "--batch", "0"], "must be a positive integer"),
+    (["bench", "--batch", "-5"], "must be a positive integer"),
+    (["score", "box", "G", "--friction", "nan"], "must be a finite number"),
+    (["render", "box", "G", "--config", "nosuch"], "neither a file nor a preset"),
+    (["score", "box", "NOFRIC"], "no per-contact friction"),
+    (["score", "box", "BADSHAPE", "--friction", "0.5"], "normals shape"),
+])
+def test_refused_before_any_work(tmp_path, capsys, monkeypatch, argv, needle):
+    """Bad outputs, oversized requests and bad values: one line, exit 2 or 3, at once."""
+    import time
+
+    monkeypatch.chdir(tmp_path)
+    _box_grasps(tmp_path / "G.npz")
+    _box_grasps(tmp_path / "NOFRIC.npz", friction=False)
+    np.savez(tmp_path / "BADSHAPE.npz", points=np.zeros((2, 3, 3)), normals=np.ones((2, 2, 3)))
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "afile").write_text("x")
+    argv = [{"G": "G.npz", "NOFRIC": "NOFRIC.npz", "BADSHAPE": "BADSHAPE.npz"}.get(a, a)
+            for a in argv]
+    before = set(tmp_path.iterdir())
+    t0 = time.perf_counter()
+    rc, err = _run(argv + ["--quiet"], capsys)
+    assert rc in (2, 3) and needle in err and _one_line(err), err
+    assert time.perf_counter() - t0 < 20          # no compile, no solve
+    assert set(tmp_path.iterdir()) == before      # no file written
+
+
+def test_summary_without_valid_grasps_prints_no_nan():
+    from gqjax import Quality
+
+    n = 4
+    q = Quality(value=np.full(n, -np.inf), lower=np.full(n, -np.inf), upper=np.full(n, np.inf),
+                status=np.full(n, 32, np.int32), iterations=np.zeros(n, np.int32),
+                direction=np.zeros((n, 6)), **{k: np.zeros(n) for k in Quality._fields
+                                               if k not in ("value", "lower", "upper", "status",
+                                                            "iterations", "direction")})
+    rows = dict(cli.quality_summary(q, 1.0))
+    assert rows["Q median"] == "n/a (no valid grasp)" and rows["Q max"] == "n/a (no valid grasp)"
+    assert cli.outcome_counts(q.status)["invalid input"] == n
+
+
+def test_status_outcomes_partition_and_names():
+    from gqjax import Status
+
+    st = np.array([1, 3, 4, 8 | 2, 32, 1 | 4, 16], np.int32)
+    masks = cli.outcome_masks(st)
+    assert np.all(np.sum(masks, axis=0) == 1)         # every grasp in exactly one outcome
+    assert cli.outcome_counts(st) == {"converged, force closure": 2,
+                                      "converged, not force closure": 1,
+                                      "bounded only": 3, "invalid input": 1}
+    assert cli.status_names(int(Status.CONVERGED | Status.NOT_FORCE_CLOSURE)) == \
+        "CONVERGED|NOT_FORCE_CLOSURE"
+
+
+def test_help_shows_defaults_and_every_option_has_help(capsys):
+    ap = cli.build_parser()
+    sub = next(a for a in ap._actions if isinstance(a, __import__("argparse")._SubParsersAction))
+    for name, p in sub.choices.items():
+        for action in p._actions:
+            assert action.help, (name, action.dest)
+    with pytest.raises(SystemExit):
+        cli.main(["bench", "--help"])
+    out = capsys.readouterr().out
+    assert "(default: quick)" in out and "--batch" in out
+    with pytest.raises(SystemExit):
+        cli.main(["ows", "--help"])
+    assert "(default: 8)" in capsys.readouterr().out
+
+
+def test_atomic_output_leaves_nothing_on_failure(tmp_path):
+    from gqjax.runtime import atomic_output
+
+    target = tmp_path / "out.npz"
+    with pytest.raises(RuntimeError):
+        with atomic_output(target) as tmp:
+            tmp.write_bytes(b"half")
+            raise RuntimeError("interrupted midway")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_ctrl_c_exits_130_at_once_without_partial_output(tmp_path):
+    """SIGINT while JAX compiles: exit 130 within about a second, nothing written."""
+    import os
+    import signal
+    import time
+
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)       # a cold cache: it must compile
+    proc = subprocess.Popen([sys.executable, "-m", "gqjax.cli", "demo", "--out",
+                             str(tmp_path / "report"), "--seeds", "8", "--steps", "3"],
+                            cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while "planning grasps" not in (proc.stdout.readline() or "") and time.time() < deadline:
+        pass
+    time.sleep(3.0)                                   # inside the planner's first compile
+    assert proc.poll() is None
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    waited = time.perf_counter() - t0
+    assert proc.returncode == 130, err
+    assert waited < 3.0, waited                       # ~0.1 s on the dev box; slack for load
+    assert "interrupted" in err and "Traceback" not in err
+    assert not (tmp_path / "report").exists()
+    assert not [p for p in tmp_path.iterdir() if "partial" in p.name]
+
+
+def test_compilation_cache_dir_is_xdg(monkeypatch, tmp_path):
+    from gqjax import runtime
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert runtime.default_cache_dir() == tmp_path / "gqjax" / "jax"
+    monkeypatch.setenv("GQJAX_CACHE_DIR", "0")
+    assert runtime.cache_disabled_by_env()
