@@ -39,14 +39,16 @@ def contact_basis(points: jax.Array, normals: jax.Array, model: GraspModel) -> j
       (m, 4, 6) array ``E`` with ``w_i(c) = c @ E[i]``:
       ``E[i,0] = [n, s r x n]``, ``E[i,1] = mu [t1, s r x t1]``,
       ``E[i,2] = mu [t2, s r x t2]``, ``E[i,3] = gamma [0, s n]`` (zero for hard
-      fingers), with ``r = p_i - c``.
+      fingers; ``pi r_f^2 mu [0, s n]`` with Dex-Net's soft finger of radius
+      ``r_f = soft_finger``), with ``r = p_i - c`` and ``(t1, t2)`` from
+      ``model.tangent_frame``.
     """
     dtype = points.dtype
     m = points.shape[0]
     center = jnp.zeros(3, dtype) if model.center is None else jnp.asarray(model.center, dtype)
     s = jnp.asarray(model.torque_scale, dtype)
     mu = jnp.broadcast_to(jnp.asarray(model.friction, dtype), (m,))
-    n, t1, t2 = jax.vmap(tangent_frame)(normals)
+    n, t1, t2 = jax.vmap(lambda x: tangent_frame(x, model.tangent_frame))(normals)
     r = points - center
 
     def wrench(f):
@@ -59,6 +61,9 @@ def contact_basis(points: jax.Array, normals: jax.Array, model: GraspModel) -> j
         e3 = jnp.zeros_like(e0)
     else:
         gamma = jnp.broadcast_to(jnp.asarray(model.soft_finger, dtype), (m,))
+        if model.soft_model == "dexnet":
+            # Dex-Net's torsion magnitude: pi r^2 mu for a finger of radius r.
+            gamma = jnp.pi * gamma * gamma * mu
         e3 = jnp.concatenate([jnp.zeros_like(n), (gamma * s)[:, None] * n], axis=-1)
     return jnp.stack([e0, e1, e2, e3], axis=1)
 
@@ -69,13 +74,15 @@ def rim_coefficients(model: GraspModel, dtype=jnp.float32) -> jax.Array:
     Returns:
       (k', 4) rows ``(1, cos a_j, sin a_j, 0)`` for ``a_j = 2 pi j / k``, plus
       ``(1, 0, 0, +-1)`` for the two torsion poles of a soft finger
-      (``k' = k + 2``).
+      (``k' = k + 2``), or ``(0, 0, 0, +-1)`` for Dex-Net's pure-torque
+      columns (``soft_model="dexnet"``).
     """
     k = int(model.cone)
     a = 2.0 * jnp.pi * jnp.arange(k, dtype=dtype) / k
     rows = jnp.stack([jnp.ones_like(a), jnp.cos(a), jnp.sin(a), jnp.zeros_like(a)], axis=-1)
     if model.soft_finger is not None:
-        poles = jnp.array([[1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, -1.0]], dtype)
+        c0 = 0.0 if model.soft_model == "dexnet" else 1.0
+        poles = jnp.array([[c0, 0.0, 0.0, 1.0], [c0, 0.0, 0.0, -1.0]], dtype)
         rows = jnp.concatenate([rows, poles], axis=0)
     return rows
 
@@ -101,13 +108,15 @@ def contact_wrench_sets(points, normals, model: GraspModel) -> jax.Array:
       model: a GraspModel with ``cone=k``.
     Returns:
       (m, k', 6) wrenches, ``k' = k`` (``k + 2`` with soft fingers): the
-      columns of the grasp matrix, contact by contact.
+      columns of the grasp matrix, contact by contact, in the model's tangent
+      frame and soft-finger model (this is where other tools' conventions
+      enter; see :mod:`gqjax.peers`).
     Raises:
       ValueError: for an exact cone, bad shapes or non-finite input.
     """
     from gqjax import validation
 
-    model.require_numeric_scale()
+    model.require_numeric_scale(conventions=False)
     if not model.linearized:
         raise ValueError("contact_wrench_sets needs a linearized cone (cone=k); "
                          "an exact cone has infinitely many primitive wrenches")

@@ -55,3 +55,75 @@ def test_center_must_be_a_finite_point():
         gqjax.GraspModel(center=[0, 0])
     with pytest.raises(ValueError, match="center"):
         gqjax.GraspModel(center=[0, np.nan, 0])
+
+
+def _dexnet_tangent_numpy(n):
+    """Dex-Net's published rule, in numpy (SVD basis, 1000 sampled angles)."""
+    u = np.linalg.svd(n.reshape(3, 1))[0]
+    x, y = u[:, 1], u[:, 2]
+    if np.dot(np.cross(x, y), n) < 0:
+        y = -y
+    best, best_theta, theta = 0.0, 0.0, 0.0
+    for _ in range(1000):
+        v = np.cos(theta) * x + np.sin(theta) * y
+        if v[0] > best:
+            best, best_theta = v[0], theta
+        theta += 2 * np.pi / 1000
+    return np.cos(best_theta) * x + np.sin(best_theta) * y
+
+
+def test_peer_tangent_frames_follow_the_published_rules():
+    rng = np.random.default_rng(7)
+    normals = list(rng.normal(size=(40, 3))) + [np.eye(3)[i] * s for i in range(3)
+                                                 for s in (1.0, -1.0)]
+    frame = jax.jit(jax.vmap(lambda v: gqjax.tangent_frame(v, "dexnet")))
+    out = frame(jnp.asarray(np.array(normals)))
+    for i, v in enumerate(normals):
+        n = v / np.linalg.norm(v)
+        t1 = _dexnet_tangent_numpy(n)
+        np.testing.assert_allclose(np.asarray(out[1][i]), t1, atol=1e-14)
+        np.testing.assert_allclose(np.asarray(out[2][i]), np.cross(n, t1), atol=1e-14)
+        _, g1, g2 = (np.asarray(x) for x in gqjax.tangent_frame(jnp.asarray(n), "graspit"))
+        tx = np.cross(n, [1.0, 0, 0])
+        tx = np.cross(n, [0, 0, 1.0]) if np.linalg.norm(tx) < 1e-12 else tx
+        np.testing.assert_allclose(g1, tx / np.linalg.norm(tx), atol=1e-14)
+        np.testing.assert_allclose(g2, np.cross(n, g1), atol=1e-14)
+
+
+def test_default_frame_unchanged_and_callable_frames():
+    n = jnp.asarray([0.3, -0.8, 0.5])
+    for a, b in zip(gqjax.tangent_frame(n), gqjax.tangent_frame(n, "gqjax")):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    nn, t1, t2 = gqjax.tangent_frame(n, lambda u: jnp.array([0.0, 0.0, 1.0]))
+    assert abs(float(jnp.dot(t1, nn))) < 1e-15 and abs(float(jnp.linalg.norm(t1)) - 1) < 1e-15
+    np.testing.assert_allclose(np.asarray(jnp.cross(t1, t2)), np.asarray(nn), atol=1e-15)
+
+
+def test_frame_and_soft_model_are_static_and_validated():
+    m = gqjax.GraspModel(cone=8, tangent_frame="dexnet", soft_finger=0.005, soft_model="dexnet")
+    leaves, tree = jax.tree_util.tree_flatten(m)
+    back = jax.tree_util.tree_unflatten(tree, leaves)
+    assert back.tangent_frame == "dexnet" and back.soft_model == "dexnet"
+    # The engine rebuilds models from (cone, norm): the defaults.
+    old = gqjax.GraspModel.tree_unflatten((8, "l1"), (0.5, 1.0, None, None))
+    assert old.tangent_frame == "gqjax" and old.soft_model == "elliptic"
+    with pytest.raises(ValueError, match="tangent_frame"):
+        gqjax.GraspModel(tangent_frame="dex")
+    with pytest.raises(ValueError, match="soft_model"):
+        gqjax.GraspModel(soft_model="hard")
+    with pytest.raises(ValueError, match="norm='l1'"):
+        gqjax.GraspModel(cone=8, norm="linf", soft_finger=0.005, soft_model="dexnet")
+    # Metrics that would silently drop the frame refuse the model.
+    p = np.array([[0.05, 0, 0], [-0.05, 0, 0], [0, 0.05, 0]])
+    with pytest.raises(ValueError, match="gqjax.peers"):
+        gqjax.ferrari_canny(p, -p, m)
+
+
+def test_dexnet_soft_finger_columns():
+    m = gqjax.GraspModel(friction=0.4, cone=4, torque_scale=1000.0, soft_finger=0.005,
+                         soft_model="dexnet")
+    W = np.asarray(gqjax.contact_wrench_sets(np.array([[0.01, 0, 0]]),
+                                             np.array([[0, 0, 2.0]]), m))
+    c = np.pi * 0.005 ** 2 * 0.4 * 1000.0
+    np.testing.assert_allclose(W[0, 4], [0, 0, 0, 0, 0, c], atol=1e-15)
+    np.testing.assert_allclose(W[0, 5], [0, 0, 0, 0, 0, -c], atol=1e-15)
