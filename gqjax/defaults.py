@@ -378,3 +378,47 @@ OWS_BYTES_PER_POINT = 2048
 # check bounds the case where every one of the C(k, n) candidates is kept.
 COMMON_GRASP_BYTES_PER_FINGER = 4
 COMMON_GRASP_BYTES_PER_CANDIDATE = 8
+
+
+# --- Peer conventions (gqjax.model frames, gqjax.peers) ----------------------
+# These reproduce other tools' published rules; they are the peers' numbers,
+# not gqjax tolerances.
+# Dex-Net (grasping/contacts.py, quality.py; quality config of Dex-Net 2.0):
+# tangent t1 = the best of this many sampled angles on the tangent circle.
+DEXNET_TANGENT_SAMPLES = 1000
+# Its force-closure test: the regularised min-norm point of all the grasp
+# matrix's columns must be at most DEXNET_WRENCH_NORM_THRESH from the origin
+# (absolute, in the scaled wrench units) and more than DEXNET_MIN_SUPPORT
+# (= 6 - 1) of its convex weights must exceed DEXNET_WEIGHT_THRESH;
+# DEXNET_REGULARIZER * I is added to every Gram matrix of its QPs (so its
+# values are sqrt(|G v|^2 + 1e-10 |v|^2), not |G v|).  Otherwise 0.0.
+DEXNET_WRENCH_NORM_THRESH = 1e-3
+DEXNET_WEIGHT_THRESH = 1e-4
+DEXNET_MIN_SUPPORT = 5
+DEXNET_REGULARIZER = 1e-10
+DEXNET_NOT_FORCE_CLOSURE = 0.0
+# GraspIt! (contact frame, QualEpsilon): n counts as parallel to e_x, and the
+# frame switches to n x e_z, when |n x e_x| is at most this.
+GRASPIT_PARALLEL_TOL = 1e-12
+GRASPIT_NOT_FORCE_CLOSURE = -1.0
+# GraspIt! runs Qhull with joggle (QJ): inputs move by ~1e-11 of the wrench
+# scale S, so its sign of a grasp within ~1e-10 S of the boundary is the
+# joggle's.  The preset reports 0.0 (on the boundary) for a certified gqjax
+# value in [-GRASPIT_BOUNDARY_RTOL * S, 0] and -1.0 only below that.
+GRASPIT_BOUNDARY_RTOL = 1e-10
+# The nearest facet's vertices (gqjax.peers, Dex-Net's value): the points
+# whose support value in the weakest direction is within this fraction of S
+# of the maximum.  Far below any real gap between a facet's vertices and the
+# next point of a random grasp, far above the float64 rounding of u.w.
+PEER_FACE_RTOL = 1e-10
+# Dex-Net's value: above this fraction of S the origin is clearly inside and
+# the nearest facet's QP comes from gqjax's weakest direction; at or below it
+# (the boundary, where Dex-Net's number is set by Qhull's triangulation) the
+# facet QPs run over Qhull's simplices.
+PEER_BOUNDARY_RTOL = 1e-9
+# Affine rank test standing in for "Qhull fails" (flat wrench set): singular
+# values of the centred wrenches below this fraction of the largest count as 0.
+PEER_FLAT_RTOL = 1e-12
+# Wolfe's minimum-norm-point iterations for Dex-Net's QPs (host code); the
+# algorithm is finite, this only bounds a cycling corner case.
+PEER_QP_MAX_ITERS = 500
