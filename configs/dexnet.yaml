@@ -1,8 +1,13 @@
-# Dex-Net 2.0's quasi-static Ferrari-Canny L1 (dexnet grasping/quality config):
-# quality_method ferrari_canny_L1, friction_coef 0.5, num_cone_faces 8,
-# soft_fingers 1, torque_scaling 1000 (torques in N*mm for metre meshes).
-# Dex-Net's soft finger adds a torsional wrench; gqjax's soft_finger is the
-# elliptic torsional limit gamma, set here to a 1 cm finger radius times mu.
+# Dex-Net 2.0's quasi-static Ferrari-Canny L1 (its shipped quality config):
+# ferrari_canny_L1, friction_coef 0.5, num_cone_faces 8, soft_fingers 1,
+# finger_radius 0.005 m, torque_scaling 1000, moments about the centre of mass.
+# peer: dexnet makes `gqjax score` write Dex-Net's own number into each
+# grasp's result.value (0.0 when its force-closure test fails); gqjax's
+# certified signed value stays in result.lower and result.gqjax_value.
+# soft_finger is Dex-Net's finger radius: soft_model dexnet adds its two
+# pure-torque columns +-pi r^2 mu s n per contact.  Mirrors
+# gqjax.peers.PRESETS["dexnet"].
+peer: dexnet
 model:
   friction: 0.5
   cone: 8
@@ -10,3 +15,5 @@ model:
   torque_scale: 1000.0
   center: com
   soft_finger: 0.005
+  soft_model: dexnet
+  tangent_frame: dexnet
