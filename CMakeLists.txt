@@ -38,6 +38,30 @@ endif()
 
 install(TARGETS _reference_ext LIBRARY DESTINATION gqjax)
 
+# gqjax._engine_ext: the engine's per-grasp solver (kernels/engine/) as XLA
+# FFI handlers.  The FFI headers ship with jaxlib (a build requirement in
+# pyproject.toml); without them only the pure-JAX backend is available.
+execute_process(
+  COMMAND "${Python_EXECUTABLE}" -c
+    "import os, jaxlib; print(os.path.join(os.path.dirname(jaxlib.__file__), 'include'))"
+  OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE GQJAX_FFI_INCLUDE
+  RESULT_VARIABLE GQJAX_FFI_FOUND ERROR_QUIET)
+if(GQJAX_FFI_FOUND EQUAL 0 AND EXISTS "${GQJAX_FFI_INCLUDE}/xla/ffi/api/ffi.h")
+  nanobind_add_module(_engine_ext NB_STATIC NOMINSIZE
+    kernels/engine/bindings.cpp
+    kernels/engine/ffi_cpu.cpp)
+  target_include_directories(_engine_ext PRIVATE "${GQJAX_FFI_INCLUDE}" kernels/engine)
+  find_package(Threads REQUIRED)
+  target_link_libraries(_engine_ext PRIVATE Threads::Threads)
+  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    target_compile_options(_engine_ext PRIVATE $<$<CONFIG:Release>:-O3> -ffp-contract=off)
+  endif()
+  install(TARGETS _engine_ext LIBRARY DESTINATION gqjax)
+else()
+  message(WARNING "jaxlib's XLA FFI headers not found: building without the compiled "
+                  "engine (gqjax uses its pure-JAX backend)")
+endif()
+
 # The YAML presets (configs/) ship inside the package so that the installed
 # CLI finds them (gqjax.cli.config_dirs).
 install(DIRECTORY configs/ DESTINATION gqjax/configs FILES_MATCHING PATTERN "*.yaml")

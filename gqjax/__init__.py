@@ -8,7 +8,7 @@ metrics (:mod:`gqjax.metrics`) -> planner (:mod:`gqjax.plan`).
 
 from gqjax._version import __version__
 from gqjax.model import GraspModel, tangent_frame
-from gqjax.quality import Config, Quality, Status
+from gqjax.engine import Config, Quality, Status
 from gqjax.wrench import contact_wrench_sets
 from gqjax.metrics import ferrari_canny, minkowski_quality, point_set_quality
 from gqjax.object_wrench_space import ellipsoid_task_quality, object_wrench_space, ows_quality

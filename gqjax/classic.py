@@ -35,11 +35,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gqjax import defaults, driver, validation
+from gqjax import defaults, driver, engine, metrics, validation
 from gqjax import wrench as wrench_lib
 from gqjax.linalg_small import dot
 from gqjax.model import GraspModel, tangent_frame
-from gqjax.quality import Config, Status, solve_batched
+
+from gqjax.engine import Config, Status
+from gqjax.support import TaskSupport
 
 __all__ = [
     "VolumeEstimate",
@@ -465,9 +467,9 @@ class VolumeEstimate(NamedTuple):
     status: jax.Array
 
 
-def _e1_task(u):
+def _e1_task(dtype) -> TaskSupport:
     # K = {e_1}: h_K(v) = v_1, so max{r : r e_1 in W'} is W's radial function.
-    return u[0], jax.nn.one_hot(0, u.shape[0], dtype=u.dtype)
+    return TaskSupport("polytope", jnp.eye(1, 6, dtype=dtype))
 
 
 def _householder(u):
@@ -519,7 +521,8 @@ def _radial_sets(sets, mask, directions, norm):
     return rows, rmask.reshape((R,) + smask.shape[1:])
 
 
-def _radial_core(points, normals, mask, mu, s, c, gamma, directions, *, rc, cone, norm):
+def _radial_core(points, normals, mask, mu, s, c, gamma, directions, params, *, rc, cone, norm,
+                 backend):
     """Radial function of every grasp's W about its centre, in every direction.
 
     Args:
@@ -546,12 +549,12 @@ def _radial_core(points, normals, mask, mu, s, c, gamma, directions, *, rc, cone
         oracles = PointSetOracle(rows[:, 0], rmask[:, 0])
     else:
         oracles = MinkowskiOracle(rows, rmask)
-    sol = solve_batched(oracles, rc, _e1_task)
+    sol = engine.solve(oracles, rc, _e1_task(rows.dtype), backend=backend, params=params)
     b, D = points.shape[0], directions.shape[0]
     return valid, sol.quality.value.reshape(b, D), sol.quality.status.reshape(b, D)
 
 
-_radial_batched = jax.jit(_radial_core, static_argnames=("rc", "cone", "norm"))
+_radial_batched = jax.jit(_radial_core, static_argnames=("rc", "cone", "norm", "backend"))
 
 
 @jax.jit
@@ -639,11 +642,16 @@ def gws_volume_mc(points, normals, model: GraspModel, key, *, num_directions: in
     flat = (points.reshape(B, m, 3), normals.reshape(B, m, 3), mask.reshape(B, m),
             mu.reshape(B, m))
 
-    def fn(p, n, mk, mu_):
-        return _volume_from_radii(*_radial_batched(p, n, mk, mu_, s, c, gamma, directions, rc=rc,
-                                                   cone=model.cone, norm=model.norm))
+    be, rc_static, params = metrics.engine_call(rc, summands=0 if model.norm == "l1" else m,
+                                                task_kind="polytope")
 
-    per_grasp = num_directions * driver.state_bytes(rc, 4 * m) + num_directions * m * (k + 1) * 48
+    def fn(p, n, mk, mu_):
+        return _volume_from_radii(*_radial_batched(
+            p, n, mk, mu_, s, c, gamma, directions, params, rc=rc_static, cone=model.cone,
+            norm=model.norm, backend=be))
+
+    per_grasp = (num_directions * metrics.solver_bytes(rc, be, 4 * m)
+                 + num_directions * m * (k + 1) * 48)
     est, se, st = driver.run_chunked(fn, flat, B, chunk_size=chunk_size,
                                      bytes_per_grasp=per_grasp)
     return VolumeEstimate(est.reshape(batch_shape), se.reshape(batch_shape),

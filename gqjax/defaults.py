@@ -162,6 +162,63 @@ def vertex_capacity(max_iters: int) -> int:
 
 
 
+# --- Compiled engine (kernels/engine/solver.hpp, gqjax.engine.ffi) ----------
+# The compiled solver computes in float64 whatever the input dtype; these
+# margins are in float64 ulps of the grasp's wrench scale S unless named
+# "_IN" (ulps of the INPUT dtype).
+# A gap at or below GAP_FLOOR_ULPS counts as closed (CONVERGED): a facet
+# offset takes ~10 dot products over ~7 rounded vertices, and an insertion
+# accepted under the visibility margin moves the surface by up to
+# VISIBLE_ULPS_64; 1024 ulps (2.3e-13 S) clears both with margin (the
+# JAX engine's 64 ulps flagged converged rows with 4e-14 gaps DEGENERATE).
+GAP_FLOOR_ULPS_64 = 1024.0
+# |x| of the distance phase below this: the origin is in W.
+ZERO_ULPS_64 = 64.0
+# A support point sees a facet only if it clears its plane by this much;
+# insertion retries with 8x, 64x, 0 and -1x this margin when its checks fail.
+VISIBLE_ULPS_64 = 64.0
+# Two support points closer than this are one vertex.
+DUPLICATE_ULPS_64 = 16.0
+# W is flat along a direction whose extent is below this many input ulps of
+# S: float32 input rounds an exactly flat set to a width of a few ulps.
+FLAT_ULPS_IN = 256.0
+# |Q| within this many input ulps of S (or the gap floor, if larger) is on
+# W's boundary to the input's precision: flagged BOUNDARY, neither force
+# closure nor not.  Input rounding moves Q by about 1-4 ulps of S.
+BOUNDARY_ULPS_IN = 8.0
+# Buffers of the compiled solver on the CPU: each thread owns one workspace,
+# so they can be generous (about 120 B a facet: 16384 facets are 2 MB).
+# Exact L1 cones at float64's default tol (1e-7) peak near 2600 live facets
+# and 600 new facets an insertion on random m=4 grasps, past the JAX
+# engine's lane buffers (capacity re-solves); the compiled default is sized
+# so that they fit.  Config(capacity=...) can only raise them.
+FFI_FACETS_PER_ITER = 64
+FFI_FACETS_MAX = 1 << 16
+FFI_HORIZON_MAX = 4096
+# Contacts per grasp / summands per Minkowski sum the compiled oracles hold
+# (fixed local arrays in kernels/engine/support.hpp).
+FFI_MAX_CONTACTS = 16
+FFI_MAX_SUMMANDS = 64
+
+
+def ffi_buffers(max_iters: int, facets: int, horizon: int, visible: int):
+    """Compiled-solver buffers ``(facets, horizon, visible)``: the config's,
+    raised to the compiled defaults."""
+    f = max(int(facets), min(FFI_FACETS_PER_ITER * int(max_iters), FFI_FACETS_MAX))
+    h = max(int(horizon), min(f // 4, FFI_HORIZON_MAX))
+    return f, min(h, f), min(max(int(visible), h), f)
+
+
+def gap_floor(scale: float = 1.0) -> float:
+    """Rounding floor of a gap in the compiled engine (absolute, for S = scale)."""
+    return GAP_FLOOR_ULPS_64 * eps(np.float64) * scale
+
+
+def boundary_rtol(dtype) -> float:
+    """Relative half-width of the BOUNDARY band for input ``dtype``."""
+    return BOUNDARY_ULPS_IN * eps(dtype)
+
+
 # --- CPU reference and Qhull baselines (host code) ---------------------------
 # |Q| at or below REFERENCE_ZERO_ULPS_PER_DIM * d * eps * S counts as 0 (S =
 # the largest input norm), and the baselines' Wolfe solver stops at this

@@ -26,11 +26,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gqjax import defaults, driver, validation
+from gqjax import defaults, driver, engine, validation
 from gqjax import wrench as wrench_lib
+from gqjax.engine import Config, Quality, Solution, Status, invalid_quality
+from gqjax.engine import ffi as engine_ffi
 from gqjax.linalg_small import dot
 from gqjax.model import GraspModel
-from gqjax.quality import Config, Quality, Solution, Status, invalid_quality, solve_batched
 from gqjax.support import ContactOracle, MinkowskiOracle, PointSetOracle
 
 sg = jax.lax.stop_gradient
@@ -75,7 +76,30 @@ def _sanitize_contacts(points, normals, mask, mu):
     return valid, points, normals, mask, mu
 
 
-def contact_quality(points, normals, mask, mu, model: GraspModel, rc, task=None):
+def engine_call(rc, *, contacts: int = 0, summands: int = 0, norm: str = "l1",
+                task_kind: Optional[str] = None):
+    """``(backend, static_rc, params)`` for one solver program.
+
+    The compiled backend gets the config as traced parameter arrays (no
+    compile key); the JAX backend keeps ``rc`` static and ignores ``params``.
+    """
+    be = engine.backend_for(rc.backend, contacts=contacts, summands=summands)
+    p = engine_ffi.params(rc, norm=norm, task_kind=task_kind)
+    params = (jnp.asarray(p.floats), jnp.asarray(p.ints))
+    return be, (None if be == "ffi" else rc), params
+
+
+def solver_bytes(rc, backend: str, label_bytes: int) -> int:
+    """Per-grasp device working set of a solve (for the chunk size)."""
+    if backend == "ffi":
+        # Inputs and outputs only: the compiled solver's hull lives in
+        # per-thread workspaces on the CPU.
+        return 7 * label_bytes + 512
+    return driver.state_bytes(rc, label_bytes)
+
+
+def contact_quality(points, normals, mask, mu, model: GraspModel, rc, task=None, *,
+                    backend: str = "auto", params=None):
     """Quality of a batch of contact grasps (the traceable core).
 
     Args:
@@ -83,9 +107,11 @@ def contact_quality(points, normals, mask, mu, model: GraspModel, rc, task=None)
       mask: (B, m) bool contacts in use.
       mu: (B, m) friction per contact (overrides ``model.friction``).
       model: GraspModel (static cone/norm; traced scale/centre/soft finger).
-      rc: ResolvedConfig.
-      task: optional per-grasp ``u -> (h_K, y_K)`` task-set support shared by
-        the batch (held constant: no gradient flows into K).
+      rc: ResolvedConfig (static; None with the compiled backend and
+        ``params``).
+      task: optional :class:`gqjax.support.TaskSupport` shared by the batch
+        (held constant: no gradient flows into K).
+      backend, params: as :func:`gqjax.engine.solve`.
     Returns:
       ``(Quality, Solution)`` with leading axis B; Quality's value/lower carry
       the envelope-theorem gradient.
@@ -99,7 +125,7 @@ def contact_quality(points, normals, mask, mu, model: GraspModel, rc, task=None)
         rim = jnp.broadcast_to(wrench_lib.rim_coefficients(model, basis.dtype),
                                (B,) + (model.edges, 4))
     oracles = ContactOracle(sg(basis), rim, mask, model.norm)
-    sol = solve_batched(oracles, rc, task=task)
+    sol = engine.solve(oracles, rc, task, backend=backend, params=params)
     q = jax.vmap(_with_gradient)(sol, oracles._replace(basis=basis))
     return jax.vmap(invalid_quality)(q, ~valid), sol
 
@@ -119,12 +145,13 @@ def _contact_generators(model: GraspModel, m: int) -> int:
     return int(min(float(k) ** m, 1e9))
 
 
-@functools.partial(jax.jit, static_argnames=("rc", "cone", "norm"))
-def _contacts_batched(points, normals, mask, mu, ts, center, soft, *, rc, cone, norm):
+@functools.partial(jax.jit, static_argnames=("rc", "cone", "norm", "backend"))
+def _contacts_batched(points, normals, mask, mu, ts, center, soft, params, *, rc, cone, norm,
+                      backend):
     # Friction is per contact and traced (it comes in as ``mu``); the pytree
     # constructor skips validation of traced leaves.
     model = GraspModel.tree_unflatten((cone, norm), (1.0, ts, center, soft))
-    q, _ = contact_quality(points, normals, mask, mu, model, rc)
+    q, _ = contact_quality(points, normals, mask, mu, model, rc, backend=backend, params=params)
     return q
 
 
@@ -153,14 +180,18 @@ def ferrari_canny(points, normals, model: GraspModel, *, mask=None, tol=None, ma
     b = prepare_contacts(points, normals, model, mask=mask, tol=tol, max_iters=max_iters,
                          config=config)
 
+    m = b.flat[0].shape[1]
+
     def make_fn(rc):
+        be, rc_static, params = engine_call(rc, contacts=m, norm=model.norm)
+
         def fn(p, n, mk, mu_):
-            return _contacts_batched(p, n, mk, mu_, b.torque_scale, b.center, b.soft, rc=rc,
-                                     cone=model.cone, norm=model.norm)
+            return _contacts_batched(p, n, mk, mu_, b.torque_scale, b.center, b.soft, params,
+                                     rc=rc_static, cone=model.cone, norm=model.norm, backend=be)
         return fn
 
     out = _solve(make_fn, b.config, b.resolve, b.flat, b.size, chunk_size, progress,
-                 label_bytes=b.label_bytes)
+                 label_bytes=b.label_bytes, contacts=m)
     return _reshape(out, b.batch_shape)
 
 
@@ -233,10 +264,15 @@ def prepare_contacts(points, normals, model: GraspModel, *, mask, tol, max_iters
                         m * 4 * dtype.itemsize)
 
 
-def _solve(make_fn, cfg, resolve, flat, B, chunk_size, progress, *, label_bytes, extra_bytes=0):
+def _solve(make_fn, cfg, resolve, flat, B, chunk_size, progress, *, label_bytes, extra_bytes=0,
+           contacts=0, summands=0):
+    def bytes_per_grasp(rc):
+        be = engine.backend_for(rc.backend, contacts=contacts, summands=summands)
+        return solver_bytes(rc, be, label_bytes) + extra_bytes
+
     return driver.solve_with_retry(
         make_fn, cfg, resolve, flat, B, chunk_size=chunk_size,
-        bytes_per_grasp=lambda rc: driver.state_bytes(rc, label_bytes) + extra_bytes,
+        bytes_per_grasp=bytes_per_grasp,
         progress=progress, retries=cfg.capacity_retries, growth=defaults.CAPACITY_GROWTH,
         capacity_flag=int(Status.CAPACITY))
 
@@ -264,16 +300,17 @@ def _sanitize_points(w, mk):
     return valid, w_safe, mk_safe
 
 
-def _quality_of(oracles_grad, stopped, rc, valid, task=None):
-    sol = solve_batched(stopped, rc, task=task)
+def _quality_of(oracles_grad, stopped, rc, valid, task=None, *, backend="auto", params=None):
+    sol = engine.solve(stopped, rc, task, backend=backend, params=params)
     q = jax.vmap(_with_gradient)(sol, oracles_grad)
     return jax.vmap(invalid_quality)(q, ~valid)
 
 
-@functools.partial(jax.jit, static_argnames=("rc",))
-def _points_batched(points, mask, *, rc):
+@functools.partial(jax.jit, static_argnames=("rc", "backend"))
+def _points_batched(points, mask, params, *, rc, backend):
     valid, w, mk = jax.vmap(_sanitize_points)(points, mask)
-    return _quality_of(PointSetOracle(w, mk), PointSetOracle(sg(w), mk), rc, valid)
+    return _quality_of(PointSetOracle(w, mk), PointSetOracle(sg(w), mk), rc, valid,
+                       backend=backend, params=params)
 
 
 def point_set_quality(wrenches, *, mask=None, tol=None, max_iters=None,
@@ -303,17 +340,19 @@ def point_set_quality(wrenches, *, mask=None, tol=None, max_iters=None,
     flat = (w.reshape(B, n, 6), mask.reshape(B, n))
 
     def make_fn(rc):
-        return lambda a, b: _points_batched(a, b, rc=rc)
+        be, rc_static, params = engine_call(rc)
+        return lambda a, b: _points_batched(a, b, params, rc=rc_static, backend=be)
 
     out = _solve(make_fn, cfg, resolve, flat, B, chunk_size, progress, label_bytes=4,
                  extra_bytes=n * 6 * w.dtype.itemsize)
     return _reshape(out, batch_shape)
 
 
-@functools.partial(jax.jit, static_argnames=("rc",))
-def _minkowski_batched(sets, mask, *, rc):
+@functools.partial(jax.jit, static_argnames=("rc", "backend"))
+def _minkowski_batched(sets, mask, params, *, rc, backend):
     valid, s_, mk = jax.vmap(_sanitize_points)(sets, mask)
-    return _quality_of(MinkowskiOracle(s_, mk), MinkowskiOracle(sg(s_), mk), rc, valid)
+    return _quality_of(MinkowskiOracle(s_, mk), MinkowskiOracle(sg(s_), mk), rc, valid,
+                       backend=backend, params=params)
 
 
 def minkowski_quality(sets, *, mask=None, tol=None, max_iters=None,
@@ -349,8 +388,9 @@ def minkowski_quality(sets, *, mask=None, tol=None, max_iters=None,
     flat = (s.reshape(B, m, k, 6), mask.reshape(B, m, k))
 
     def make_fn(rc):
-        return lambda a, b: _minkowski_batched(a, b, rc=rc)
+        be, rc_static, params = engine_call(rc, summands=m)
+        return lambda a, b: _minkowski_batched(a, b, params, rc=rc_static, backend=be)
 
     out = _solve(make_fn, cfg, resolve, flat, B, chunk_size, progress, label_bytes=4 * m,
-                 extra_bytes=m * k * 6 * s.dtype.itemsize)
+                 extra_bytes=m * k * 6 * s.dtype.itemsize, summands=m)
     return _reshape(out, batch_shape)

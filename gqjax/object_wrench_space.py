@@ -47,10 +47,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gqjax import contacts, defaults, driver, metrics, validation
+from gqjax import contacts, defaults, driver, engine, metrics, validation
 from gqjax.linalg_small import dot, matvec
 from gqjax.model import GraspModel
-from gqjax.quality import Config, Quality, Status
+from gqjax.engine import Config, Quality, Status
+from gqjax.support import TaskSupport
 
 __all__ = [
     "OWS_CACHE_ENV",
@@ -417,45 +418,17 @@ def borst_ellipsoid(points, *, tol: float = MVEE_TOL, max_iters: int = MVEE_MAX_
 # Task-set quality on the engine
 # ---------------------------------------------------------------------------
 
-def _polytope_task(vertices):
-    """Support of ``conv(vertices)``: ``h_K(u) = max_j v_j . u`` and its maximiser.
-
-    The scores are an elementwise multiply and a 6-term sum (not ``@``), which
-    XLA fuses with the max over j: the (facets x vertices) score matrix of the
-    hull growth's new facets is never written out, and float32 stays float32
-    on GPUs whose matmuls would otherwise round to TF32.
-    """
-    def task(u):
-        scores = matvec(vertices, u)
-        j = jnp.argmax(scores)
-        return scores[j], vertices[j]
-
-    return task
 
 
-def _ellipsoid_task(A):
-    """Support of ``{L z : |z| <= 1}``, ``A = L L^T``: ``sqrt(u^T A u)``, ``A u / h``."""
-    def task(u):
-        Au = matvec(A, u)
-        q = dot(u, Au)
-        pos = q > 0
-        h = jnp.where(pos, jnp.sqrt(jnp.where(pos, q, 1.0)), 0.0)
-        y = jnp.where(pos, Au / jnp.where(pos, h, 1.0), 0.0)
-        return h, y
-
-    return task
-
-
-_TASKS = {"polytope": _polytope_task, "ellipsoid": _ellipsoid_task}
-
-@functools.partial(jax.jit, static_argnames=("rc", "cone", "norm", "kind"))
-def _task_batched(points, normals, mask, mu, ts, center, soft, task_data, *, rc, cone, norm,
-                  kind):
+@functools.partial(jax.jit, static_argnames=("rc", "cone", "norm", "kind", "backend"))
+def _task_batched(points, normals, mask, mu, ts, center, soft, task_data, params, *, rc, cone,
+                  norm, kind, backend):
     # Same model reconstruction as gqjax.metrics._contacts_batched: friction
     # comes in traced per contact, so the constructor's checks are skipped.
     model = GraspModel.tree_unflatten((cone, norm), (1.0, ts, center, soft))
-    task = _TASKS[kind](jax.lax.stop_gradient(task_data))
-    q, _ = metrics.contact_quality(points, normals, mask, mu, model, rc, task=task)
+    task = TaskSupport(kind, jax.lax.stop_gradient(task_data))
+    q, _ = metrics.contact_quality(points, normals, mask, mu, model, rc, task=task,
+                                   backend=backend, params=params)
     return q
 
 
@@ -467,10 +440,16 @@ def _task_quality(points, normals, model, task_data, kind, *, mask, tol, max_ite
     dtype = b.flat[0].dtype
     task_data = jnp.asarray(task_data, dtype)
 
+    m = b.flat[0].shape[1]
+
     def make_fn(rc):
+        be, rc_static, params = metrics.engine_call(rc, contacts=m, norm=model.norm,
+                                                    task_kind=kind)
+
         def fn(p, n, mk, mu_):
             return _task_batched(p, n, mk, mu_, b.torque_scale, b.center, b.soft, task_data,
-                                 rc=rc, cone=model.cone, norm=model.norm, kind=kind)
+                                 params, rc=rc_static, cone=model.cone, norm=model.norm,
+                                 kind=kind, backend=be)
         return fn
 
     # Budget for the new facets' task scores (horizon x task rows) in case XLA
@@ -478,7 +457,8 @@ def _task_quality(points, normals, model, task_data, kind, *, mask, tol, max_ite
     rows = task_data.shape[0]
 
     def bytes_per_grasp(rc):
-        return driver.state_bytes(rc, b.label_bytes) + rc.horizon * rows * dtype.itemsize
+        be = engine.backend_for(rc.backend, contacts=m)
+        return metrics.solver_bytes(rc, be, b.label_bytes) + rc.horizon * rows * dtype.itemsize
 
     out = driver.solve_with_retry(
         make_fn, b.config, b.resolve, b.flat, b.size, chunk_size=chunk_size,

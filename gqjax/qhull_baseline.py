@@ -27,7 +27,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from gqjax.defaults import REFERENCE_WOLFE_ITERS_PER_POINT as WOLFE_ITERS_PER_POINT
 from gqjax.defaults import REFERENCE_ZERO_ULPS_PER_DIM as ZERO_TOL_ULPS_PER_DIM
-from gqjax.quality import Status
+from gqjax.engine import Status
 
 
 @dataclasses.dataclass(frozen=True)

@@ -40,7 +40,7 @@ from gqjax.qhull_baseline import (MinNormPoint, QhullResult, check_point_array,
                                   qhull_quality)
 from gqjax import defaults
 from gqjax.continuous_boundary import continuous_boundary_q  # seed 002 baseline (numpy/scipy)
-from gqjax.quality import Status
+from gqjax.engine import Status
 
 __all__ = [
     "continuous_boundary_q",

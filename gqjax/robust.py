@@ -34,7 +34,7 @@ import numpy as np
 from gqjax import defaults, validation
 from gqjax.metrics import ferrari_canny
 from gqjax.model import GraspModel, tangent_frame
-from gqjax.quality import Config, Status
+from gqjax.engine import Config, Status
 
 __all__ = ["DEXNET_PRESET", "FRICTION_FLOOR", "PRESETS", "RobustQuality", "perturb_contacts",
            "robust_quality"]

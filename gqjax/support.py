@@ -299,3 +299,42 @@ class MinkowskiOracle(NamedTuple):
 def support_value(oracle: Any, u: jax.Array) -> jax.Array:
     """``h_W(u)`` for any oracle."""
     return oracle.support(u)[0]
+
+
+# ---------------------------------------------------------------------------
+# Task wrench sets K (seed 000 Eq. 7): h_K and its maximiser
+# ---------------------------------------------------------------------------
+
+TASK_KINDS = ("polytope", "ellipsoid")
+
+
+@_pytree(static=("kind",))
+class TaskSupport(NamedTuple):
+    """Support function of a task wrench set K shared by a batch.
+
+    Attributes:
+      kind: ``"polytope"`` (K = conv(rows of ``data``), (R, 6)) or
+        ``"ellipsoid"`` (K = {L z : |z| <= 1} with ``data = A = L L^T``,
+        (6, 6)).
+      data: the set's array (treated as a constant: no gradient flows into K).
+    """
+
+    kind: str
+    data: jax.Array
+
+    def __call__(self, u):
+        """``(h_K(u), y_K(u))`` for a unit direction u (6,)."""
+        if self.kind == "polytope":
+            # An elementwise product and a 6-term sum (not ``@``): XLA fuses it
+            # with the max, and float32 stays float32 on GPUs whose matmuls
+            # would round to TF32.
+            scores = matvec(self.data, u)
+            j = jnp.argmax(scores)
+            return scores[j], self.data[j]
+        if self.kind == "ellipsoid":
+            Au = matvec(self.data, u)
+            q = dot(u, Au)
+            pos = q > 0
+            h = jnp.where(pos, jnp.sqrt(jnp.where(pos, q, 1.0)), 0.0)
+            return h, jnp.where(pos, Au / jnp.where(pos, h, 1.0), 0.0)
+        raise ValueError(f"unknown task kind {self.kind!r}; expected one of {TASK_KINDS}")

@@ -8,7 +8,7 @@ import pytest
 from scipy.optimize import minimize
 
 from gqjax import qhull_baseline as QB
-from gqjax.quality import Status
+from gqjax.engine import Status
 
 
 def cube(d, lo=-1.0, hi=1.0):

@@ -25,7 +25,7 @@ from scipy.spatial import ConvexHull
 import gqjax
 from gqjax import qhull_baseline
 from gqjax import reference as R
-from gqjax.quality import Status
+from gqjax.engine import Status
 from gqjax.wrench import contact_basis, rim_coefficients
 
 # The wrench bases below must be float64 (tests/conftest.py enables x64 for the

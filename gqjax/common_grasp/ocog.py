@@ -38,7 +38,7 @@ from gqjax import contacts as contacts_lib
 from gqjax import defaults
 from gqjax.metrics import ferrari_canny
 from gqjax.model import GraspModel
-from gqjax.quality import Config, Status
+from gqjax.engine import Config, Status
 from gqjax.common_grasp import classification as classify_lib
 from gqjax.common_grasp import combinations as comb
 from gqjax.common_grasp import features as feat_lib

@@ -41,7 +41,7 @@ import optax
 from gqjax import defaults
 from gqjax.metrics import ferrari_canny
 from gqjax.model import GraspModel
-from gqjax.quality import Config, Quality
+from gqjax.engine import Config, Quality
 from gqjax import surface as surface_lib
 
 sg = jax.lax.stop_gradient

@@ -56,7 +56,7 @@ from gqjax.plan.contact_planner import (RESTART_REL, RESTARTS, commit, init_opti
                                         reset_rows, resolve_model, restart_steps, safe_quality,
                                         seed_from_key, set_learning_rate, sort_order, tree_take,
                                         tree_where)
-from gqjax.quality import Config, Quality
+from gqjax.engine import Config, Quality
 
 sg = jax.lax.stop_gradient
 
