@@ -1122,6 +1122,8 @@ def _setup_cache(args):
     from gqjax import runtime
 
     if args.no_cache or runtime.cache_disabled_by_env():
+        # Also a cache set through JAX's own JAX_COMPILATION_CACHE_DIR.
+        jax.config.update("jax_enable_compilation_cache", False)
         return None
     if jax.config.jax_compilation_cache_dir:   # the user's own JAX setting wins
         return jax.config.jax_compilation_cache_dir
@@ -1169,8 +1171,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return EXIT_USAGE
     debug = args.debug or "--debug" in argv
     warnings.showwarning = _show_warning
-    # center_of_mass warns about open meshes again; read_mesh said it once.
+    # read_mesh reports open meshes and implausible sizes once, naming the
+    # file; the library's own warnings about the same mesh would repeat them.
+    from gqjax.contacts import MeshScaleWarning
+
     warnings.filterwarnings("ignore", message="mesh is not watertight")
+    warnings.filterwarnings("ignore", category=MeshScaleWarning)
     try:
         _setup_cache(args)
         _quiet_imports(args.command)
