@@ -389,3 +389,14 @@ def test_compilation_cache_dir_is_xdg(monkeypatch, tmp_path):
     assert runtime.default_cache_dir() == tmp_path / "gqjax" / "jax"
     monkeypatch.setenv("GQJAX_CACHE_DIR", "0")
     assert runtime.cache_disabled_by_env()
+
+
+def test_degenerate_mesh_in_a_fresh_process_prints_one_line_only(tmp_path):
+    """No MJX import chatter on stdout, no traceback: validate used to exit 1 here."""
+    line = tmp_path / "line.obj"
+    line.write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n")
+    g = _box_grasps(tmp_path / "g.npz")
+    r = subprocess.run([sys.executable, "-m", "gqjax.cli", "validate", str(line), str(g)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 3 and r.stdout == "", (r.stdout, r.stderr)
+    assert "degenerate mesh" in r.stderr and len(r.stderr.strip().splitlines()) == 1
