@@ -131,7 +131,9 @@ def build_model(settings: dict, mesh):
                            norm=settings["norm"], torque_scale=settings["torque_scale"],
                            center=None if isinstance(center, str) or center is None
                            else np.asarray(center, float),
-                           soft_finger=settings.get("soft_finger"))
+                           soft_finger=settings.get("soft_finger"),
+                           tangent_frame=settings.get("tangent_frame") or "gqjax",
+                           soft_model=settings.get("soft_model") or "elliptic")
         if isinstance(center, str) or isinstance(model.torque_scale, str):
             model = model.resolve(mesh, center="com" if center == "com" else "keep")
     except ValueError as exc:
@@ -470,6 +472,8 @@ def _model_meta(model) -> dict:
             "norm": model.norm, "torque_scale": float(np.asarray(model.torque_scale)),
             "center": c, "soft_finger": None if model.soft_finger is None
             else float(model.soft_finger), "units": "m",
+            "tangent_frame": model.tangent_frame if isinstance(model.tangent_frame, str)
+            else repr(model.tangent_frame), "soft_model": model.soft_model,
             "conventions": "points in metres; normals point into the object"}
 
 
@@ -493,17 +497,35 @@ def cmd_score(args) -> int:
     sv = solver_settings(cfg, args)
     bar = Progress(gs.n_grasps, "score", not args.quiet)
     t0 = time.perf_counter()
-    q = gqjax.ferrari_canny(gs.points, gs.normals, model, mask=gs.mask, tol=sv["tol"],
-                            max_iters=sv["max_iters"], progress=bar)
-    q.value.block_until_ready()
+    peer = cfg.get("peer")
+    if peer is not None:
+        # A peer preset (configs/dexnet*.yaml, graspit.yaml): the peer's own
+        # number goes into result.value; gqjax's certified signed value stays
+        # in result.lower and result.gqjax_value (README, "Coming from ...").
+        from gqjax import peers
+
+        try:
+            pq = peers.quality(gs.points, gs.normals, model, peer, mask=gs.mask)
+        except ValueError as exc:
+            raise CLIError(str(exc)) from exc
+        q = pq.certified
+        peer_extra = {"value": pq.peer_value, "gqjax_value": np.asarray(q.value, float)}
+    else:
+        q = gqjax.ferrari_canny(gs.points, gs.normals, model, mask=gs.mask, tol=sv["tol"],
+                                max_iters=sv["max_iters"], progress=bar)
+        peer_extra = {}
+    np.asarray(q.value)                  # waits for the device
     dt = time.perf_counter() - t0
     bar.close()
     meta = dict(gs.meta)
     meta.update({"mesh": mesh_name, "model": _model_meta(model), "gqjax": gqjax.__version__,
                  "metric": "ferrari_canny", "units": "m", "surface_distance_tol": tol})
+    if peer is not None:
+        meta.update({"peer": peer, "value": f"{peer}'s own number; gqjax's certified signed "
+                     "value is in lower and gqjax_value"})
     out = GraspSet.from_quality(gs.points, gs.normals, friction, q, mask=gs.mask, meta=meta,
                                 extra={"surface_distance": dist,
-                                       "off_surface": off.astype(np.int32)})
+                                       "off_surface": off.astype(np.int32), **peer_extra})
     if args.out:
         save_grasps(args.out, out)
     print(f"scored {gs.n_grasps} grasps of {mesh_name} ({model.norm}, cone {model.cone}, "

@@ -254,3 +254,24 @@ def test_bad_input_is_refused_clearly():
         peers.preset("graspit")
     with pytest.raises(ValueError, match="shape"):
         peers.quality(p[..., :2], n, gqjax.GraspModel(cone=8), "dexnet")
+
+
+def test_score_command_writes_the_peers_number(tmp_path):
+    from gqjax import cli
+    from gqjax.grasp_io import GraspSet, load_grasps, save_grasps
+    from gqjax.surface import builtin_object
+
+    rng = np.random.default_rng(3)
+    p, nrm = box_grasps(rng, BATCH, 4, extents=(0.06, 0.04, 0.08))   # the built-in box
+    save_grasps(tmp_path / "g.npz", GraspSet(p, nrm, True, 0.5))
+    for name in sorted(peers.PRESETS):
+        out = tmp_path / f"{name}.json"
+        assert cli.main(["score", "box", str(tmp_path / "g.npz"), "--config", name,
+                         "--out", str(out), "--quiet"]) == 0
+        g = load_grasps(out)
+        want = peers.score(p, nrm, name, builtin_object("box"))
+        np.testing.assert_array_equal(g.results["value"], want.peer_value)
+        np.testing.assert_array_equal(g.results["gqjax_value"], want.value)
+        np.testing.assert_array_equal(g.results["lower"], want.value)
+        assert g.meta["peer"] == want.peer
+        assert g.meta["model"]["tangent_frame"] == peers.PRESETS[name]["model"]["tangent_frame"]
