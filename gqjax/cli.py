@@ -398,22 +398,27 @@ OUTCOMES = (
      "Q > 0, certified to the tolerance (exact for k-edge cones)"),
     ("converged, not force closure",
      "Q <= 0: minus the origin's distance from the wrench space"),
+    ("converged, on the boundary",
+     "|Q| within rounding of 0 (BOUNDARY): neither force closure nor not claimed"),
     ("bounded only",
      "stopped early (DEGENERATE, MAX_ITERATIONS, CAPACITY): Q is a certified lower bound"),
     ("invalid input",
      "NaN/inf, zero normal, bad friction or no contact: no value (null in JSON)"),
 )
+INVALID = 4   # index of "invalid input" in OUTCOMES
 
 
 def outcome_masks(status) -> list:
-    """Boolean masks of the four :data:`OUTCOMES`, in order (they partition)."""
+    """Boolean masks of the :data:`OUTCOMES`, in order (they partition)."""
     from gqjax import Status
 
     st = np.asarray(status).astype(np.int64)
     inv = (st & int(Status.INVALID_INPUT)) != 0
     conv = ((st & int(Status.CONVERGED)) != 0) & ~inv
     nfc = (st & int(Status.NOT_FORCE_CLOSURE)) != 0
-    return [conv & ~nfc, conv & nfc, ~inv & ~conv, inv]
+    # BOUNDARY (engines that have it): converged at Q = 0 to rounding.
+    bnd = (st & int(getattr(Status, "BOUNDARY", 0))) != 0
+    return [conv & ~nfc & ~bnd, conv & nfc, conv & ~nfc & bnd, ~inv & ~conv, inv]
 
 
 def outcome_counts(status) -> dict:
@@ -454,7 +459,7 @@ def quality_summary(q, seconds: float) -> list:
     """Rows of the score summary; Q statistics over grasps with a value."""
     v = np.asarray(q.value, float)
     n = len(v)
-    valid = ~outcome_masks(q.status)[3] & np.isfinite(v)
+    valid = ~outcome_masks(q.status)[INVALID] & np.isfinite(v)
     fin = v[valid]
     none = "n/a (no valid grasp)"
     gap = (np.asarray(q.upper, float) - np.asarray(q.lower, float))[valid]
@@ -660,7 +665,7 @@ def _write_plan_report(res, model, pc, mesh, mesh_name, out: Path, top: int) -> 
                          wrist=None if wrist is None else np.asarray(wrist[i]),
                          title=f"{mesh_name} #{i}  Q = {value[i]:.4g}")
             names.append(f"grasp_{i}.png")
-        valid = ~outcome_masks(q.status)[3] & np.isfinite(value)
+        valid = ~outcome_masks(q.status)[INVALID] & np.isfinite(value)
         summary = {"mesh": mesh_name, "seeds": S,
                    "force_closure": int(np.asarray(q.force_closure).sum()),
                    "best_q": float(value[valid].max()) if valid.any() else None,
