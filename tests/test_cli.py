@@ -61,6 +61,7 @@ def test_score_and_render(tmp_path, capsys):
               for line in text.splitlines() for name, _ in cli.OUTCOMES
               if line.startswith(name + " ")}
     assert sum(counts.values()) == 16 and counts["invalid input"] == 1, text
+    assert len(counts) == len(cli.OUTCOMES)
     assert "off the surface" in text
     import json
 
@@ -318,12 +319,13 @@ def test_summary_without_valid_grasps_prints_no_nan():
 def test_status_outcomes_partition_and_names():
     from gqjax import Status
 
-    st = np.array([1, 3, 4, 8 | 2, 32, 1 | 4, 16], np.int32)
+    st = np.array([1, 3, 4, 8 | 2, 32, 1 | 4, 16, 1 | 64, 32 | 1], np.int32)
     masks = cli.outcome_masks(st)
     assert np.all(np.sum(masks, axis=0) == 1)         # every grasp in exactly one outcome
     assert cli.outcome_counts(st) == {"converged, force closure": 2,
                                       "converged, not force closure": 1,
-                                      "bounded only": 3, "invalid input": 1}
+                                      "converged, on the boundary": 1,
+                                      "bounded only": 3, "invalid input": 2}
     assert cli.status_names(int(Status.CONVERGED | Status.NOT_FORCE_CLOSURE)) == \
         "CONVERGED|NOT_FORCE_CLOSURE"
 
