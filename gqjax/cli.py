@@ -952,10 +952,21 @@ EXAMPLES = {
 }
 
 
+def _int(text):
+    """An integer, also written as 1e6 (users write big counts that way)."""
+    try:
+        return int(text)
+    except ValueError:
+        f = float(text)          # ValueError for non-numbers, caught by the callers
+        if not (np.isfinite(f) and f.is_integer()):
+            raise ValueError(text) from None
+        return int(f)
+
+
 def _positive_int(text):
     """argparse type: an integer >= 1 (one-line error otherwise)."""
     try:
-        v = int(text)
+        v = _int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
     if v < 1:
@@ -965,7 +976,7 @@ def _positive_int(text):
 
 def _nonneg_int(text):
     try:
-        v = int(text)
+        v = _int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
     if v < 0:
