@@ -195,6 +195,16 @@ BOUNDARY_ULPS_IN = 8.0
 FFI_FACETS_PER_ITER = 64
 FFI_FACETS_MAX = 1 << 16
 FFI_HORIZON_MAX = 4096
+# The same three margins in ulps of a float32 INPUT (for float64 input they
+# fall below the float64 ones): float32 rounding moves each contact's
+# cocircular rim points a few float32 ulps off their common 2-flat, so
+# near-coplanar facets are that far apart; a margin of 2 ulps treats them as
+# coplanar (as exact arithmetic on the unrounded input would) and insertions
+# keep succeeding.  The value then stays within ~1e-6 S of the float64 one
+# (the contract is 1e-4).
+GAP_FLOOR_ULPS_IN = 16.0
+VISIBLE_ULPS_IN = 2.0
+DUPLICATE_ULPS_IN = 1.0
 # Contacts per grasp / summands per Minkowski sum the compiled oracles hold
 # (fixed local arrays in kernels/engine/support.hpp).
 FFI_MAX_CONTACTS = 16

@@ -222,10 +222,10 @@ def radial(grasps, model):
     dirs = classic._directions(jax.random.PRNGKey(0), 8, jnp.float64)
     rc = gqjax.Config().resolve(jnp.float64, exact=False, generators=24)
     s, c = classic._model_frame(model, jnp.float64)
+    be, rc_static, params = gqjax.metrics.engine_call(rc, task_kind="polytope")
     out = classic._radial_batched(jnp.asarray(p), jnp.asarray(n), jnp.ones((8, 4), bool),
-                                  jnp.asarray(np.full((8, 4), 0.5)), s, c, None, dirs, rc=rc,
-                                  cone=6,
-                                  norm="l1")
+                                  jnp.asarray(np.full((8, 4), 0.5)), s, c, None, dirs, params,
+                                  rc=rc_static, cone=6, norm="l1", backend=be)
     return p, n, np.asarray(dirs), out
 
 

@@ -57,7 +57,7 @@ def _register(platform: str) -> None:
 class Params(NamedTuple):
     """The call's runtime parameters (layout: kernels/engine/handler.hpp)."""
 
-    floats: np.ndarray  # (8,) float32
+    floats: np.ndarray  # (11,) float32
     ints: np.ndarray    # (9,) int32
 
 
@@ -66,11 +66,15 @@ def params(rc: ResolvedConfig, *, norm: str = "l1", task_kind: Optional[str] = N
     """Parameter arrays for a resolved config (host numpy; pass them traced)."""
     f = np.array([rc.tol, defaults.Q_FLOOR, defaults.GAP_FLOOR_ULPS_64, defaults.ZERO_ULPS_64,
                   defaults.VISIBLE_ULPS_64, defaults.DUPLICATE_ULPS_64, defaults.FLAT_ULPS_IN,
-                  defaults.BOUNDARY_ULPS_IN], np.float32)
+                  defaults.BOUNDARY_ULPS_IN, defaults.GAP_FLOOR_ULPS_IN,
+                  defaults.VISIBLE_ULPS_IN, defaults.DUPLICATE_ULPS_IN], np.float32)
     if threads is None:
         threads = int(os.environ.get("GQJAX_THREADS", "0") or 0)
-    facets, horizon, visible = defaults.ffi_buffers(rc.max_iters, rc.facets, rc.horizon,
-                                                    rc.visible)
+    if rc.explicit:
+        facets, horizon, visible = rc.facets, rc.horizon, rc.visible
+    else:
+        facets, horizon, visible = defaults.ffi_buffers(rc.max_iters, rc.facets, rc.horizon,
+                                                        rc.visible)
     i = np.array([rc.max_iters, rc.distance_iters, facets, rc.vertices, horizon, visible,
                   _NORM_CODES[norm], _TASK_CODES[task_kind], threads], np.int32)
     return Params(f, i)

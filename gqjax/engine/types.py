@@ -152,7 +152,9 @@ class Config:
         A retry never uses less than the buffers derived from ``max_iters``:
         a user's small capacity should cost a retry, not a result.
         """
-        facets = max(rc.facets * factor, defaults.facet_capacity(rc.max_iters))
+        base = rc.facets if rc.explicit else max(
+            rc.facets, defaults.ffi_buffers(rc.max_iters, rc.facets, rc.horizon, rc.visible)[0])
+        facets = max(base * factor, defaults.facet_capacity(rc.max_iters))
         horizon = min(max(rc.horizon * factor, defaults.horizon_capacity(facets)), facets)
         return dataclasses.replace(
             self, capacity=facets, horizon=horizon,
@@ -173,7 +175,8 @@ class Config:
         visible = min(self.visible or horizon, facets)
         return ResolvedConfig(float(tol), int(max_iters), int(dist_iters), int(facets),
                               int(defaults.vertex_capacity(max_iters)), int(horizon),
-                              int(visible), np.dtype(dtype).name, self.lanes, self.backend)
+                              int(visible), np.dtype(dtype).name, self.lanes, self.backend,
+                              self.capacity is not None)
 
 
 class ResolvedConfig(NamedTuple):
@@ -187,6 +190,9 @@ class ResolvedConfig(NamedTuple):
     dtype: str
     lanes: Optional[int] = None
     backend: str = "auto"
+    # True when Config.capacity was given (or grown by a retry): the compiled
+    # backend then uses the buffers as they are instead of its own defaults.
+    explicit: bool = False
 
     def sizes(self) -> HullSizes:
         return HullSizes(self.max_iters, self.facets, self.vertices, self.horizon, self.visible)

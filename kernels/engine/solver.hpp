@@ -73,6 +73,10 @@ struct Settings {
   double flat_ulps_in;   // flat W (ulps of the INPUT dtype times S)
   double boundary_ulps_in;  // |Q| within this (input ulps of S): BOUNDARY
   double eps_in;         // epsilon of the input dtype
+  // The same floors in input ulps: float32 input perturbs the cocircular
+  // structure by a few float32 ulps, so near-coplanar facets sit that far
+  // apart and the float64 margins alone would let insertions fail.
+  double gap_ulps_in, vis_ulps_in, dup_ulps_in;
   int max_iters;         // hull-growth insertions
   int distance_iters;    // distance-phase major iterations
   int facets;            // facet capacity
@@ -334,10 +338,12 @@ class Solver {
       return;
     }
     S_ = o_.scale();
-    gap_floor_ = c_.gap_ulps * kEps64 * S_;
-    zero_tol_ = c_.zero_ulps * kEps64 * S_;
-    vis_ = c_.vis_ulps * kEps64 * S_;
-    dup_ = c_.dup_ulps * kEps64 * S_;
+    gap_floor_ = fmax(c_.gap_ulps * kEps64, c_.gap_ulps_in * c_.eps_in) * S_;
+    // The origin is in W to the precision of the input (float32 input rounds
+    // a boundary grasp's W by a few input ulps of S).
+    zero_tol_ = fmax(c_.zero_ulps * kEps64, c_.boundary_ulps_in * c_.eps_in) * S_;
+    vis_ = fmax(c_.vis_ulps * kEps64, c_.vis_ulps_in * c_.eps_in) * S_;
+    dup_ = fmax(c_.dup_ulps * kEps64, c_.dup_ulps_in * c_.eps_in) * S_;
     flat_ = fmax(c_.flat_ulps_in * c_.eps_in, 1e3 * kEps64) * S_;
     zero_band_ = fmax(c_.boundary_ulps_in * c_.eps_in * S_, gap_floor_ + zero_tol_);
     distance(res);
@@ -597,7 +603,8 @@ class Solver {
       double hp = o_.support(d, pp);
       double hm = o_.support(dm, pm);
       double b0 = dot6(d, base);
-      // Both queries bound Q from above (they are unit directions).
+      // Both queries bound Q from above (they are unit directions; with a
+      // task set only after scaling, which hull() starts afresh).
       if (hp < upper_) { upper_ = hp; for (int k = 0; k < kDim; ++k) upper_dir_[k] = d[k]; }
       if (hm < upper_) { upper_ = hm; for (int k = 0; k < kDim; ++k) upper_dir_[k] = dm[k]; }
       double ep = hp - b0, em = hm + b0;
@@ -682,7 +689,12 @@ class Solver {
         // A sliver (apex in the ridge's affine hull to rounding) has a
         // meaningless normal; local convexity across the horizon ridge: h's
         // vertex opposite the ridge must not lie beyond the new facet.
-        bool bad = !(q > 1e-9);
+        // Only a facet whose apex is in the ridge's affine hull to rounding is
+        // refused: a thin facet's normal is inaccurate (about eps / q), but
+        // its offset, a mean over its own vertices, is not (the vertices lie
+        // within eps * S of the computed plane), so the lower bound min b
+        // stays valid.  Deep tolerances on smooth sets make such facets.
+        bool bad = !(q > 1e-13);
         int back = -1;
         for (int k = 0; k < kDim; ++k)
           if (w_.fnb[(int64_t)h * kDim + k] == g) back = k;
@@ -690,7 +702,17 @@ class Solver {
         if (!bad) {
           double vo[kDim];
           vertex(w_.fv[(int64_t)h * kDim + back], vo);
-          if (dot6(n, vo) - b > fmax(vis_, fabs(t))) bad = true;
+          // The normal of a thin facet (sliver measure q) is accurate to
+          // about eps / q, so the convexity test allows that much.
+          if (dot6(n, vo) - b > fmax(vis_, fabs(t)) + 16.0 * kEps64 * S_ / q) {
+            bad = true;
+#ifdef GQENG_DEBUG
+            double nh2[kDim];
+            for (int k = 0; k < kDim; ++k) nh2[k] = w_.fn[(int64_t)h * kDim + k];
+            std::fprintf(stderr, "reflex %g, p vs h %g, sliver %g, vis %d\n", dot6(n, vo) - b,
+                         dot6(nh2, p) - w_.fb[h], q, nvis);
+#endif
+          }
         }
         w_.hs[nh] = back;
         if (bad) { GQ_FAIL(back < 0 ? "no back link" : (q > 1e-9 ? "reflex" : "sliver")); restore(nvis, ep); return 0; }
@@ -823,6 +845,12 @@ class Solver {
 
   GQ_HD void hull(Result* res) {
     if (!initial_simplex()) { flat_set_ = true; return; }
+    // With a task set K the bound is min h_W(u) / h_K(u): the distance
+    // phase's unscaled support values bound the Ferrari-Canny Q, not this.
+    if (t_.active()) {
+      upper_ = INFINITY;
+      for (int k = 0; k < kDim; ++k) upper_dir_[k] = 0.0;
+    }
     build_simplex_facets();
     res->peak_facets = live_;
     const double dist_lower = -sqrt(dot6(x_, x_));
@@ -874,13 +902,23 @@ class Solver {
     hull_done_ = true;
   }
 
-  // Barycentric weights of the foot point b n on facet f's vertices.
+  // Barycentric weights on facet f's vertices of the optimal wrench x*: the
+  // foot point b n (Ferrari-Canny), or Q y_K(n) with a task set, where Q K
+  // touches the facet (the saddle point of Q = min_u h_W(u) / h_K(u)).
   GQ_HD void facet_weights(int f, double* wts) const {
     double pts[kDim][kDim];
     for (int i = 0; i < kDim; ++i) vertex(w_.fv[(int64_t)f * kDim + i], pts[i]);
-    double y[kDim];
+    double y[kDim], n[kDim];
     double b = w_.fb[f];
-    for (int k = 0; k < kDim; ++k) y[k] = b * w_.fn[(int64_t)f * kDim + k] - pts[0][k];
+    for (int k = 0; k < kDim; ++k) n[k] = w_.fn[(int64_t)f * kDim + k];
+    if (t_.active()) {
+      double yk[kDim];
+      t_.point(n, yk);
+      double q = w_.fs[f];
+      for (int k = 0; k < kDim; ++k) y[k] = q * yk[k] - pts[0][k];
+    } else {
+      for (int k = 0; k < kDim; ++k) y[k] = b * n[k] - pts[0][k];
+    }
     double M[kCorral][kCorral], rhs[kCorral];
     double e[kDim][kDim];
     for (int i = 1; i < kDim; ++i)

@@ -276,6 +276,23 @@ struct Task {
     }
     return 1.0;
   }
+  // Maximiser y_K(u) of u.y over K (for h_K(u) > 0).
+  GQ_HD void point(const double* u, double* y) const {
+    for (int k = 0; k < kDim; ++k) y[k] = 0.0;
+    if (kind == 1) {
+      int jb = 0;
+      double best = -INFINITY;
+      for (int j = 0; j < rows; ++j) {
+        double v = dot6t(data + (int64_t)j * kDim, u);
+        if (v > best) { best = v; jb = j; }
+      }
+      for (int k = 0; k < kDim; ++k) y[k] = (double)data[(int64_t)jb * kDim + k];
+    } else if (kind == 2) {
+      double h = value(u);
+      if (h > 0)
+        for (int r = 0; r < kDim; ++r) y[r] = dot6t(data + r * kDim, u) / h;
+    }
+  }
 };
 
 }  // namespace gqeng
