@@ -597,6 +597,55 @@ def plan_options(args, cfg) -> dict:
     return pc
 
 
+def cached_sdf_grid(mesh, enabled: bool = True):
+    """The hand planner's SDF grid of ``mesh``, from the user's cache if there.
+
+    Building the grid (48^3 signed distances) costs seconds on a CPU on every
+    run, compiled or not; it depends only on the mesh, the resolution, the
+    dtype and the code that builds it, which together key the cache file
+    (``<cache dir>/gqjax/sdf/<sha256>.npz``, next to the compilation cache).
+
+    Args:
+      mesh: the ``trimesh.Trimesh`` the planner gets.
+      enabled: False builds the grid without touching the cache (--no-cache).
+    Returns:
+      a :class:`gqjax.surface.SDFGrid`.
+    """
+    import hashlib
+
+    import jax.numpy as jnp
+
+    from gqjax import runtime, surface
+    from gqjax._version import __version__
+    from gqjax.runtime import atomic_output
+
+    def build():
+        return surface.prepare_surface(mesh).sdf_grid()
+
+    dtype = np.dtype(jnp.result_type(float))
+    if not enabled:
+        return build()
+    h = hashlib.sha256()
+    for part in (np.ascontiguousarray(mesh.vertices, np.float64).tobytes(),
+                 np.ascontiguousarray(mesh.faces, np.int64).tobytes(),
+                 f"{surface.SDF_RESOLUTION} {surface.SDF_PADDING_REL} {dtype} "
+                 f"{__version__}".encode(), Path(surface.__file__).read_bytes()):
+        h.update(part)
+    path = runtime.default_cache_dir().parent / "sdf" / f"{h.hexdigest()}.npz"
+    try:
+        with np.load(path) as z:
+            return surface.SDFGrid(*(jnp.asarray(z[k], dtype) for k in surface.SDFGrid._fields))
+    except Exception:  # missing or unreadable: rebuild (and rewrite) it
+        pass
+    grid = build()
+    try:
+        with atomic_output(path) as tmp, open(tmp, "wb") as f:
+            np.savez(f, **{k: np.asarray(v) for k, v in grid._asdict().items()})
+    except OSError:
+        pass   # a read-only cache only costs the rebuild
+    return grid
+
+
 def _plan(args, cfg, mesh, mesh_name, pc):
     import jax
 
@@ -622,8 +671,10 @@ def _plan(args, cfg, mesh, mesh_name, pc):
                                      num_seeds=int(pc["num_seeds"]), steps=int(pc["steps"]),
                                      key=key, progress=bar)
         else:
+            grid = cached_sdf_grid(mesh, enabled=not (args.no_cache or _cache_disabled()))
             res = plan.plan_hand(mesh, hand, model, num_seeds=int(pc["num_seeds"]),
-                                 steps=int(pc["steps"]), key=key, progress=bar)
+                                 steps=int(pc["steps"]), key=key, progress=bar,
+                                 sdf_grid=grid)
     finally:
         bar.close()
     return res, model, pc
@@ -1151,6 +1202,12 @@ def _cache_dir_text() -> str:
     from gqjax.runtime import default_cache_dir
 
     return str(default_cache_dir()).replace(str(Path.home()), "~")
+
+
+def _cache_disabled() -> bool:
+    from gqjax.runtime import cache_disabled_by_env
+
+    return cache_disabled_by_env()
 
 
 def _setup_cache(args):

@@ -403,3 +403,20 @@ def test_degenerate_mesh_in_a_fresh_process_prints_one_line_only(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 3 and r.stdout == "", (r.stdout, r.stderr)
     assert "degenerate mesh" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_sdf_grid_cache_round_trip(tmp_path, monkeypatch):
+    from gqjax.surface import builtin_object
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    mesh = builtin_object("box")
+    first = cli.cached_sdf_grid(mesh)
+    files = list((tmp_path / "gqjax" / "sdf").glob("*.npz"))
+    assert len(files) == 1
+    again = cli.cached_sdf_grid(mesh)
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    moved = mesh.copy()
+    moved.apply_translation([0.01, 0, 0])              # another mesh, another entry
+    cli.cached_sdf_grid(moved)
+    assert len(list((tmp_path / "gqjax" / "sdf").glob("*.npz"))) == 2
