@@ -285,10 +285,20 @@ class Progress:
             return
         from tqdm import tqdm
 
+        import os
+
         tty = sys.stderr.isatty()
+        try:
+            size = os.get_terminal_size(sys.stderr.fileno()) if tty else None
+        except (OSError, ValueError):
+            size = None
+        cols = size.columns if size and size.lines > 0 else 0
+        # A pseudo-terminal that reports no size (some CI runners, script(1))
+        # makes tqdm draw nothing (it hides bars below "row 0"): fix a size.
+        width = {} if cols >= 20 else {"ncols": 80, "nrows": 24}
         self.bar = tqdm(total=int(total), desc=label, unit=unit, unit_scale=True,
                         file=sys.stderr, mininterval=0.2 if tty else 10.0,
-                        dynamic_ncols=True, leave=False)
+                        dynamic_ncols=cols >= 20, leave=False, **width)
         if tty:
             import threading
 
@@ -399,7 +409,7 @@ OUTCOMES = (
     ("converged, not force closure",
      "Q <= 0: minus the origin's distance from the wrench space"),
     ("converged, on the boundary",
-     "|Q| within rounding of 0 (BOUNDARY): neither force closure nor not claimed"),
+     "|Q| within rounding of 0 (BOUNDARY): neither force closure nor its absence claimed"),
     ("bounded only",
      "stopped early (DEGENERATE, MAX_ITERATIONS, CAPACITY): Q is a certified lower bound"),
     ("invalid input",
