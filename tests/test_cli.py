@@ -282,6 +282,9 @@ def test_degenerate_and_corrupt_meshes_refused_the_same_everywhere(tmp_path, cap
     (["render", "box", "G", "--config", "nosuch"], "neither a file nor a preset"),
     (["score", "box", "NOFRIC"], "no per-contact friction"),
     (["score", "box", "BADSHAPE", "--friction", "0.5"], "normals shape"),
+    (["score", "box", "EMPTY"], "the archive is empty"),
+    (["score", "box", "CORRUPT"], "not an .npz archive"),
+    (["score", "box", "NEGFRIC"], "grasp 1 contact 2 has -0.2"),
 ])
 def test_refused_before_any_work(tmp_path, capsys, monkeypatch, argv, needle):
     """Bad outputs, oversized requests and bad values: one line, exit 2 or 3, at once."""
@@ -291,10 +294,16 @@ def test_refused_before_any_work(tmp_path, capsys, monkeypatch, argv, needle):
     _box_grasps(tmp_path / "G.npz")
     _box_grasps(tmp_path / "NOFRIC.npz", friction=False)
     np.savez(tmp_path / "BADSHAPE.npz", points=np.zeros((2, 3, 3)), normals=np.ones((2, 2, 3)))
+    np.savez(tmp_path / "EMPTY.npz")
+    (tmp_path / "CORRUPT.npz").write_bytes(b"\x80\x04garbage")
+    fr = np.full((16, 4), 0.5)
+    fr[1, 2] = -0.2
+    np.savez(tmp_path / "NEGFRIC.npz", points=np.zeros((16, 4, 3)), normals=np.ones((16, 4, 3)),
+             friction=fr)
     (tmp_path / "sub").mkdir()
     (tmp_path / "afile").write_text("x")
-    argv = [{"G": "G.npz", "NOFRIC": "NOFRIC.npz", "BADSHAPE": "BADSHAPE.npz"}.get(a, a)
-            for a in argv]
+    argv = [f"{a}.npz" if a in ("G", "NOFRIC", "BADSHAPE", "EMPTY", "CORRUPT", "NEGFRIC")
+            else a for a in argv]
     before = set(tmp_path.iterdir())
     t0 = time.perf_counter()
     rc, err = _run(argv + ["--quiet"], capsys)
@@ -420,3 +429,54 @@ def test_sdf_grid_cache_round_trip(tmp_path, monkeypatch):
     moved.apply_translation([0.01, 0, 0])              # another mesh, another entry
     cli.cached_sdf_grid(moved)
     assert len(list((tmp_path / "gqjax" / "sdf").glob("*.npz"))) == 2
+
+
+def _captured_figure(monkeypatch):
+    from gqjax import render
+
+    got = {}
+
+    def keep(fig, plt, path):
+        got["fig"] = fig
+        return path
+    monkeypatch.setattr(render, "_save", keep)
+    return got
+
+
+def test_convergence_picture_best_never_below_median(monkeypatch):
+    from gqjax.render import render_convergence
+
+    got = _captured_figure(monkeypatch)
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(8, 5))
+    valid = np.ones((8, 5), bool)
+    valid[:3] = False                      # no feasible seed before step 3
+    q[:3] += 5.0                           # infeasible seeds can score higher
+    render_convergence({"quality": q, "valid": valid}, "unused.png")
+    ax = got["fig"].axes[0]
+    lines = {ln.get_label(): ln.get_ydata() for ln in ax.get_lines() if ln.get_label()[0] != "_"}
+    best, med = lines["best so far (valid seeds)"], lines["median (valid seeds)"]
+    both = np.isfinite(best) & np.isfinite(med)
+    assert both.sum() == 5 and np.all(best[both] >= med[both])
+    assert np.all(np.isnan(best[:3]))      # not drawn before the first valid seed
+    render_convergence({"quality": q, "valid": np.zeros_like(valid)}, "unused.png")
+    ax = got["fig"].axes[0]
+    labels = [ln.get_label() for ln in ax.get_lines()]
+    assert "best so far (valid seeds)" not in labels           # not in a legend, undrawn
+    assert any("no valid seed" in t.get_text() for t in ax.texts)
+
+
+def test_grasp_picture_legend_units_and_hand(monkeypatch):
+    from gqjax.render import render_grasp
+    from gqjax.surface import builtin_object
+
+    got = _captured_figure(monkeypatch)
+    pts = np.array([[0.03, 0, 0], [-0.03, 0, 0], [0, 0.02, 0]])
+    render_grasp(builtin_object("box"), pts, -pts / np.linalg.norm(pts, axis=1)[:, None],
+                 "unused.png", direction=np.ones(6), tips=pts * 1.3,
+                 wrist=np.array([0.0, 0.0, 0.08]))
+    ax = got["fig"].axes[0]
+    labels = set(ax.get_legend_handles_labels()[1])
+    assert {"contact", "friction cone edges", "contact normal (inward)", "fingertip",
+            "hand (wrist)", "weakest force direction"} <= labels
+    assert ax.get_xlabel() == "x (m)" and ax.get_zlabel() == "z (m)"
