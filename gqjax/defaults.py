@@ -198,13 +198,13 @@ FFI_HORIZON_MAX = 4096
 # The same three margins in ulps of a float32 INPUT (for float64 input they
 # fall below the float64 ones): float32 rounding moves each contact's
 # cocircular rim points a few float32 ulps off their common 2-flat, so
-# near-coplanar facets are that far apart; a margin of 2 ulps treats them as
+# near-coplanar facets are up to ~0.1 ulp apart; a margin of 1/4 ulp treats them as
 # coplanar (as exact arithmetic on the unrounded input would) and insertions
-# keep succeeding.  The value then stays within ~1e-6 S of the float64 one
-# (the contract is 1e-4).
-GAP_FLOOR_ULPS_IN = 16.0
-VISIBLE_ULPS_IN = 2.0
-DUPLICATE_ULPS_IN = 1.0
+# keep succeeding, and the gap floor (1/2 ulp, 6e-8 S) keeps float32 values
+# within 1e-4 of float64 relative to max(|Q|, 1e-3 S).
+GAP_FLOOR_ULPS_IN = 0.5
+VISIBLE_ULPS_IN = 0.25
+DUPLICATE_ULPS_IN = 0.25
 # Contacts per grasp / summands per Minkowski sum the compiled oracles hold
 # (fixed local arrays in kernels/engine/support.hpp).
 FFI_MAX_CONTACTS = 16
