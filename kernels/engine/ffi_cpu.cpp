@@ -99,13 +99,12 @@ ffi::Error contacts_typed(ffi::AnyBuffer basis, ffi::AnyBuffer rim, ffi::Buffer<
   const Settings s = read_settings<T>(f, i);
   const Sizes sz = sizes_of(s);
   const int norm = i[kNormParam];
-  const bool exact = k == 0 || i[kNormParam + 0] < 0;
   const Task<T> tk = make_task<T>(task, i[kTaskKind]);
   const T* bp = static_cast<const T*>(basis.untyped_data());
   const T* rp = static_cast<const T*>(rim.untyped_data());
   const bool* mp = mask.typed_data();
   parallel_rows(B, thread_count(B, i[kThreads]), sz, [&](int64_t g, Workspace& ws) {
-    ContactOracle<T> o{bp + g * m * 24, rp, mp + g * m, m, exact ? 0 : k, norm};
+    ContactOracle<T> o{bp + g * m * 24, rp, mp + g * m, m, k, norm};
     Solver<ContactOracle<T>, Task<T>> solver(o, tk, s, ws, sz);
     Result r;
     solver.run(&r);
@@ -204,29 +203,6 @@ ffi::Error SetsImpl(ffi::AnyBuffer pts, ffi::Buffer<ffi::PRED> mask, ffi::AnyBuf
 }
 }  // namespace
 
-static ffi::Error PointsImpl(ffi::AnyBuffer pts, ffi::Buffer<ffi::PRED> mask, ffi::AnyBuffer task,
-                             ffi::Buffer<ffi::F32> fp, ffi::Buffer<ffi::S32> ip,
-                             ffi::Result<ffi::AnyBuffer> lo, ffi::Result<ffi::AnyBuffer> hi,
-                             ffi::Result<ffi::AnyBuffer> dir, ffi::Result<ffi::AnyBuffer> wts,
-                             ffi::Result<ffi::AnyBuffer> ts, ffi::Result<ffi::Buffer<ffi::S32>> st,
-                             ffi::Result<ffi::Buffer<ffi::S32>> it,
-                             ffi::Result<ffi::Buffer<ffi::S32>> dg,
-                             ffi::Result<ffi::Buffer<ffi::S32>> labels) {
-  return SetsImpl<false>(pts, mask, task, fp, ip, lo, hi, dir, wts, ts, st, it, dg, labels);
-}
-
-static ffi::Error MinkowskiImpl(ffi::AnyBuffer pts, ffi::Buffer<ffi::PRED> mask,
-                                ffi::AnyBuffer task, ffi::Buffer<ffi::F32> fp,
-                                ffi::Buffer<ffi::S32> ip, ffi::Result<ffi::AnyBuffer> lo,
-                                ffi::Result<ffi::AnyBuffer> hi, ffi::Result<ffi::AnyBuffer> dir,
-                                ffi::Result<ffi::AnyBuffer> wts, ffi::Result<ffi::AnyBuffer> ts,
-                                ffi::Result<ffi::Buffer<ffi::S32>> st,
-                                ffi::Result<ffi::Buffer<ffi::S32>> it,
-                                ffi::Result<ffi::Buffer<ffi::S32>> dg,
-                                ffi::Result<ffi::Buffer<ffi::S32>> labels) {
-  return SetsImpl<true>(pts, mask, task, fp, ip, lo, hi, dir, wts, ts, st, it, dg, labels);
-}
-
 #define GQ_COMMON_RETS                                                                  \
   .Ret<ffi::AnyBuffer>().Ret<ffi::AnyBuffer>().Ret<ffi::AnyBuffer>().Ret<ffi::AnyBuffer>() \
       .Ret<ffi::AnyBuffer>().Ret<ffi::Buffer<ffi::S32>>().Ret<ffi::Buffer<ffi::S32>>()      \
@@ -242,7 +218,7 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(GqContactsCpu, ContactsImpl,
                                   .Arg<ffi::Buffer<ffi::S32>>() GQ_COMMON_RETS
                                   .Ret<ffi::AnyBuffer>());
 
-XLA_FFI_DEFINE_HANDLER_SYMBOL(GqPointsCpu, PointsImpl,
+XLA_FFI_DEFINE_HANDLER_SYMBOL(GqPointsCpu, SetsImpl<false>,
                               ffi::Ffi::Bind()
                                   .Arg<ffi::AnyBuffer>()
                                   .Arg<ffi::Buffer<ffi::PRED>>()
@@ -251,7 +227,7 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(GqPointsCpu, PointsImpl,
                                   .Arg<ffi::Buffer<ffi::S32>>() GQ_COMMON_RETS
                                   .Ret<ffi::Buffer<ffi::S32>>());
 
-XLA_FFI_DEFINE_HANDLER_SYMBOL(GqMinkowskiCpu, MinkowskiImpl,
+XLA_FFI_DEFINE_HANDLER_SYMBOL(GqMinkowskiCpu, SetsImpl<true>,
                               ffi::Ffi::Bind()
                                   .Arg<ffi::AnyBuffer>()
                                   .Arg<ffi::Buffer<ffi::PRED>>()
