@@ -50,13 +50,59 @@ if(GQJAX_FFI_FOUND EQUAL 0 AND EXISTS "${GQJAX_FFI_INCLUDE}/xla/ffi/api/ffi.h")
   nanobind_add_module(_engine_ext NB_STATIC NOMINSIZE
     kernels/engine/bindings.cpp
     kernels/engine/ffi_cpu.cpp)
-  target_include_directories(_engine_ext PRIVATE "${GQJAX_FFI_INCLUDE}" kernels/engine)
+  target_include_directories(_engine_ext SYSTEM PRIVATE "${GQJAX_FFI_INCLUDE}")
+  target_include_directories(_engine_ext PRIVATE kernels/engine)
   find_package(Threads REQUIRED)
   target_link_libraries(_engine_ext PRIVATE Threads::Threads)
   if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
     target_compile_options(_engine_ext PRIVATE $<$<CONFIG:Release>:-O3> -ffp-contract=off)
   endif()
   install(TARGETS _engine_ext LIBRARY DESTINATION gqjax)
+
+  # The CUDA handler (kernels/engine/ffi_cuda.cu, the same solver templates):
+  # a plain shared library whose FFI symbols gqjax.engine.ffi loads, built
+  # when a CUDA compiler is found (GQJAX_CUDA=AUTO), required with ON,
+  # skipped with OFF.  Its sources also ship in the wheel, so that
+  # gqjax.engine.cuda_build can compile it on first GPU use with the
+  # nvidia-cuda-nvcc wheel of the [cuda] extra.
+  set(GQJAX_CUDA AUTO CACHE STRING "Build the engine's CUDA handler: AUTO, ON or OFF")
+  install(FILES kernels/engine/ffi_cuda.cu kernels/engine/ffi_common.hpp
+                kernels/engine/handler.hpp kernels/engine/solver.hpp kernels/engine/support.hpp
+          DESTINATION gqjax/engine/csrc)
+  if(NOT GQJAX_CUDA STREQUAL "OFF")
+    if(NOT DEFINED CMAKE_CUDA_COMPILER AND NOT DEFINED ENV{CUDACXX})
+      execute_process(
+        COMMAND "${Python_EXECUTABLE}" "${CMAKE_CURRENT_SOURCE_DIR}/gqjax/engine/cuda_build.py" --nvcc
+        OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE GQJAX_NVCC ERROR_QUIET)
+      if(GQJAX_NVCC)
+        set(CMAKE_CUDA_COMPILER "${GQJAX_NVCC}")
+      endif()
+    endif()
+    include(CheckLanguage)
+    check_language(CUDA)
+    if(CMAKE_CUDA_COMPILER)
+      if(NOT DEFINED CMAKE_CUDA_ARCHITECTURES)
+        # Ampere and Hopper machine code, plus Hopper PTX for newer GPUs.
+        set(CMAKE_CUDA_ARCHITECTURES "80-real;90-real;90-virtual")
+      endif()
+      enable_language(CUDA)
+      set(CMAKE_CUDA_STANDARD 17)
+      add_library(_engine_cuda MODULE kernels/engine/ffi_cuda.cu)
+      set_target_properties(_engine_cuda PROPERTIES PREFIX "" SUFFIX ".so"
+                            CUDA_RUNTIME_LIBRARY Static)
+      target_include_directories(_engine_cuda SYSTEM PRIVATE "${GQJAX_FFI_INCLUDE}")
+      target_include_directories(_engine_cuda PRIVATE kernels/engine)
+      # No fused multiply-adds, as the CPU build (-ffp-contract=off): the two
+      # handlers round alike and agree row for row.
+      target_compile_options(_engine_cuda PRIVATE $<$<COMPILE_LANGUAGE:CUDA>:-fmad=false>)
+      install(TARGETS _engine_cuda LIBRARY DESTINATION gqjax)
+      message(STATUS "gqjax: building the CUDA engine handler with ${CMAKE_CUDA_COMPILER}")
+    elseif(GQJAX_CUDA STREQUAL "ON")
+      message(FATAL_ERROR "GQJAX_CUDA=ON but no CUDA compiler was found")
+    else()
+      message(STATUS "gqjax: no CUDA compiler; the CUDA engine handler is not built")
+    endif()
+  endif()
 else()
   message(WARNING "jaxlib's XLA FFI headers not found: building without the compiled "
                   "engine (gqjax uses its pure-JAX backend)")

@@ -7,6 +7,8 @@
 #   bash benchmarks/gpu_suite.sh Q   # lane counts / exact-cone buffers (defaults' choice)
 #   bash benchmarks/gpu_suite.sh R   # stage Q cut to about 4 minutes
 #   bash benchmarks/gpu_suite.sh C   # remaining engine workloads, seed 002, common grasp (issue 7)
+#   bash benchmarks/gpu_suite.sh G   # issue 20: CUDA handler tests (pytest -m gpu) + short benchmark
+#   bash benchmarks/gpu_suite.sh H   # issue 20: the full CUDA benchmark (all workloads, 10^7 batch)
 # Wheels for what the device image lacks (mujoco, mjx, trimesh, ...) are
 # carried in .whl/ and installed with --target; results go to $OUT and
 # benchmarks/results/.
@@ -17,6 +19,9 @@ OUT="${OUT:-$R/benchmarks/results}"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 # The engine-only stages need none of the carried wheels (mujoco, trimesh, ...).
 case "$STAGE" in T|U|E|P|Q|R) NEED_WHEELS=0 ;; *) NEED_WHEELS=1 ;; esac
+# The engine's CUDA handler is built for the machine's GPU (Hopper here); ON
+# makes a missing compiler an error instead of a silent CPU-only build.
+export CMAKE_ARGS="${CMAKE_ARGS:--DGQJAX_CUDA=ON -DCMAKE_CUDA_ARCHITECTURES=90-real}"
 if [ "$NEED_WHEELS" = 1 ] && [ -d "$R/.whl" ] && ls "$R"/.whl/*.whl >/dev/null 2>&1; then
   pip install -q --no-deps --target /tmp/gqjax_wheels "$R"/.whl/*.whl > "$OUT/wheels.log" 2>&1 \
     && echo "wheels installed" || { echo "wheel install failed"; tail -3 "$OUT/wheels.log"; }
@@ -100,6 +105,14 @@ case "$STAGE" in
     run tune_exact 150 python3 "$PR" --only exact_l1_m4 --batch 65536 --repeats 2 --no-trace \
         --lanes 8192 --small-facets 0 --public-configs lanes=8192 \
         horizon=256,visible=256 capacity=1031,horizon=257,visible=257 --name engine_tune_exact
+    ;;
+  G)  # issue 20, first call: GPU-vs-CPU handler tests, then the three target workloads
+    run gpu_tests 150 python3 -m pytest -q -x -m gpu -p no:cacheprovider "$R/tests/test_engine_gpu.py"
+    run engine_gpu 230 python3 "$R/benchmarks/bench_engine_gpu.py" --only l1_m4_k8 exact_l1_m4 \
+        exact_linf_m5 --sources box --repeats 2 --qhull 16 --big 0 --name engine_gpu_short
+    ;;
+  H)  # issue 20: every workload, both sources, CPU baselines, the 10^7 batch
+    run engine_gpu 540 python3 "$R/benchmarks/bench_engine_gpu.py" --repeats 3 --name engine_gpu
     ;;
   B)
     run planner 230 python3 "$R/benchmarks/bench_planner.py" --no-contacts

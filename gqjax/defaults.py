@@ -211,11 +211,14 @@ FFI_MAX_CONTACTS = 16
 FFI_MAX_SUMMANDS = 64
 
 
-def ffi_buffers(max_iters: int, facets: int, horizon: int, visible: int):
+def ffi_buffers(max_iters: int, facets: int, horizon: int, visible: int, *,
+                per_iter: int = FFI_FACETS_PER_ITER, horizon_max: int = FFI_HORIZON_MAX):
     """Compiled-solver buffers ``(facets, horizon, visible)``: the config's,
-    raised to the compiled defaults."""
-    f = max(int(facets), min(FFI_FACETS_PER_ITER * int(max_iters), FFI_FACETS_MAX))
-    h = max(int(horizon), min(f // 4, FFI_HORIZON_MAX))
+    raised to the compiled defaults (``per_iter`` facets an insertion, at
+    most FFI_FACETS_MAX; a quarter of that for the horizon, at most
+    ``horizon_max``)."""
+    f = max(int(facets), min(per_iter * int(max_iters), FFI_FACETS_MAX))
+    h = max(int(horizon), min(f // 4, horizon_max))
     return f, min(h, f), min(max(int(visible), h), f)
 
 
@@ -489,3 +492,115 @@ PEER_FLAT_RTOL = 1e-12
 # Wolfe's minimum-norm-point iterations for Dex-Net's QPs (host code); the
 # algorithm is finite, this only bounds a cycling corner case.
 PEER_QP_MAX_ITERS = 500
+
+
+# ---------------------------------------------------------------------------
+# Compiled engine on CUDA (kernels/engine/ffi_cuda.cu)
+# ---------------------------------------------------------------------------
+# Workspace budget of one CUDA solve, in MiB: the persistent grid keeps
+# min(resident threads, budget / Workspace::bytes) grasps in flight, whatever
+# the batch.  ~33k threads are resident on an H100 at the kernel's register
+# use; at the default buffers of an L1 m=4 k=8 grasp (~0.4 MB) 4 GiB holds
+# ~10k of them.  Taken from the memory JAX reserved (XLA's allocator).
+FFI_GPU_SCRATCH_MIB = 16384
+# ... and at most this fraction of the memory JAX reserved on the device.
+FFI_GPU_SCRATCH_FRACTION = 0.25
+# Lean buffers on the GPU, where workspace bytes decide how many grasps are
+# in flight: measured peaks on 512 random float32 box and bottle-mesh grasps
+# (benchmarks/README.md) were 300 live facets for L1 m=4 k=8 (buffer 512),
+# 790 for k=32 (2048), 2415 for exact L1 m=4 at tol 1e-4 (2560); exact
+# L-inf m=5 reached 4304-9976 on a few rows, which re-solve with grown
+# buffers (CAPACITY).  Results do not depend on buffer sizes, so CPU and GPU
+# agree row for row.
+FFI_GPU_FACETS_PER_ITER = 16
+FFI_GPU_HORIZON_MAX = 1024
+
+
+# --- Validation protocol (gqjax.validate, issue 24) --------------------------
+# The simulated disturbance test's protocol.  Every value reaches
+# ValidationResult.settings and the CLI's printout; none is fitted to a grasp
+# metric (the calibration grasps of tests/test_validate.py are textbook
+# cases: an antipodal pinch, the regular tetrahedron, a one-hemisphere grasp
+# and a grasp below its needed friction).
+# Gravity magnitude turning weights into forces (m/s^2).
+VALIDATE_GRAVITY = 9.81
+# Disturbance: a constant force of this many object weights (m g) on the
+# centre of mass, along +x, -x, +y, -y, +z, -z in turn (DexGraspNet, Get a
+# Grip: "gravity along six directions"); the model has no gravity of its own.
+VALIDATE_DISTURBANCE_RATIO = 1.0
+# Squeeze: the strongest finger presses with this many object weights; the
+# balanced squeeze's other fingers press with less, the equal squeeze's with
+# the same.
+VALIDATE_SQUEEZE_RATIO = 3.0
+# Time line: step (s), squeeze steps (no load), disturbance steps (loaded).
+VALIDATE_TIMESTEP = 0.002
+VALIDATE_SQUEEZE_STEPS = 100
+VALIDATE_DISTURB_STEPS = 150
+# Success thresholds: centre-of-mass displacement as a fraction of the hull's
+# largest extent (10 mm for a 10 cm object) and rotation (10 degrees, in
+# radians), both for the squeeze (from the initial pose) and for each
+# disturbance (from the squeezed pose).
+VALIDATE_MAX_DISPLACEMENT_REL = 0.1
+VALIDATE_MAX_ROTATION = 0.17453292519943295
+# Fingertip spheres: radius as a fraction of the hull's largest extent;
+# set-point depth (the squeeze's spring travel) as a fraction of the radius,
+# which sets kp = squeeze force / depth; initial clearance from the surface
+# as a fraction of the radius; mass as a fraction of the object's.
+VALIDATE_FINGERTIP_RADIUS_REL = 0.06
+VALIDATE_SQUEEZE_DEPTH_REL = 0.5
+VALIDATE_START_GAP_REL = 0.05
+VALIDATE_FINGER_MASS_REL = 0.2
+# Hand mode: how far past its planned contact each fingertip is driven, as a
+# fraction of the hull's largest extent (sets the joint gains).
+VALIDATE_HAND_SQUEEZE_DEPTH_REL = 0.05
+# MuJoCo contact model: solref time constant in time steps (2 is MuJoCo's
+# stiffest stable choice; damping ratio 1) and solimp; margins and gaps are 0.
+# MuJoCo's default softness (0.02 s, 0.9-0.95) lets a loaded frictional
+# contact creep ~5 cm/s; these cut the creep ~15x (CPU MuJoCo check, 10 cm
+# box held antipodally under 1 g).  Torsional and rolling friction
+# coefficients only act with condim 4 / 6.
+VALIDATE_SOLREF_TIMESTEPS = 2.0
+VALIDATE_SOLIMP = (0.99, 0.999, 0.0005, 0.5, 2.0)
+VALIDATE_TORSIONAL_FRICTION = 0.005
+VALIDATE_ROLLING_FRICTION = 0.0001
+# MJX constraint-solver iterations (Newton) and line-search iterations.
+VALIDATE_SOLVER_ITERATIONS = 8
+VALIDATE_LS_ITERATIONS = 8
+# Object density (kg/m^3) when no mass is given; masked fingertips are parked
+# this many hull extents away.
+VALIDATE_DENSITY = 1000.0
+VALIDATE_PARK_DISTANCE_REL = 10.0
+# Balanced squeeze (gqjax.validate.balanced_squeeze): contact forces are
+# non-negative combinations of VALIDATE_LP_EDGES cone edges per contact, on a
+# cone of friction VALIDATE_LP_CONE_FRACTION * mu.  MuJoCo's pyramidal cone
+# (edges n +- mu t1, n +- mu t2 in a contact frame of its choosing) contains
+# the circular cone of mu / sqrt(2) whatever that frame, so forces in it are
+# inside the simulated friction cone.
+VALIDATE_LP_EDGES = 8
+VALIDATE_LP_CONE_FRACTION = 0.7071067811865476
+# The LP maximises the least edge weight t (every edge carries at least
+# t / (active edges) of the unit total) and pays VALIDATE_LP_PENALTY per unit
+# of L1 net wrench (torque scaled by 1 / the hull's radius): a grasp with a
+# balanced squeeze gets a zero net wrench (exact penalty, dual multipliers
+# below it), one without gets the least net wrench within 1 / PENALTY.
+VALIDATE_LP_PENALTY = 1e3
+# Interior-point iterations (Mehrotra predictor-corrector, float64): the
+# problems (7 rows, 8m + 13 columns) converge to 1e-9 in 10-15 iterations;
+# the iterate with the smallest residual-plus-gap is kept, so extra
+# iterations cannot spoil a converged one.  Stop test: gap and residuals
+# below VALIDATE_LP_STOP.
+VALIDATE_LP_ITERATIONS = 25
+VALIDATE_LP_STOP = 1e-9
+# A squeeze counts as balanced when its net wrench (L1, per unit total normal
+# force) is below this; the LP reaches ~1e-9 when a balanced one exists.
+VALIDATE_LP_BALANCE_TOL = 1e-6
+# Grasps per device batch when simulate() is given no batch_size: the batch
+# is chunked and padded so every chunk reuses one compiled program.
+VALIDATE_BATCH_ACCELERATOR = 4096
+VALIDATE_BATCH_CPU = 256
+# CPU chunks of at most this many grasps compile with XLA's backend
+# optimisation off (xla_backend_optimization_level 0): on the 2-core dev box
+# that cut the compile of a 3-grasp box program from 11 s to 5 s while its
+# run (18 runs x 250 steps) went from 0.2 s to 0.45 s; larger chunks run
+# long enough for the optimised program to pay back.
+VALIDATE_CPU_FAST_COMPILE_MAX = 16

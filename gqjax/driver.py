@@ -47,13 +47,14 @@ def device_budget_bytes() -> int:
     return CPU_BUDGET_BYTES
 
 
-def default_chunk(bytes_per_grasp: int) -> int:
+def default_chunk(bytes_per_grasp: int, reserved_bytes: int = 0) -> int:
     """Largest power-of-two chunk per device whose working set fits the
-    budget, times the number of devices the batch is spread over
-    (:mod:`gqjax.sharding`)."""
+    budget less ``reserved_bytes`` (a solver's fixed workspace), times the
+    number of devices the batch is spread over (:mod:`gqjax.sharding`)."""
     from gqjax import sharding
 
-    n = max(1, device_budget_bytes() // max(int(bytes_per_grasp), 1))
+    budget = max(device_budget_bytes() - int(reserved_bytes), device_budget_bytes() // 4)
+    n = max(1, budget // max(int(bytes_per_grasp), 1))
     n = 1 << int(math.floor(math.log2(n)))
     return int(min(max(n, MIN_CHUNK), MAX_CHUNK)) * len(sharding.devices())
 

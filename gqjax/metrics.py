@@ -92,10 +92,17 @@ def engine_call(rc, *, contacts: int = 0, summands: int = 0, norm: str = "l1",
 def solver_bytes(rc, backend: str, label_bytes: int) -> int:
     """Per-grasp device working set of a solve (for the chunk size)."""
     if backend == "ffi":
-        # Inputs and outputs only: the compiled solver's hull lives in
-        # per-thread workspaces on the CPU.
+        # Inputs and outputs only: the compiled solver's hulls live in
+        # per-thread workspaces (CPU) or in a persistent grid's fixed
+        # workspace (CUDA, :func:`solver_reserved_bytes`), not per grasp.
         return 7 * label_bytes + 512
     return driver.state_bytes(rc, label_bytes)
+
+
+def solver_reserved_bytes(backend: str) -> int:
+    """Device memory a solve takes whatever its chunk: the CUDA handler's
+    workspace budget (:func:`gqjax.engine.ffi.scratch_budget_mib`)."""
+    return engine_ffi.scratch_budget_mib() << 20 if backend == "ffi" else 0
 
 
 def contact_quality(points, normals, mask, mu, model: GraspModel, rc, task=None, *,
@@ -270,6 +277,10 @@ def _solve(make_fn, cfg, resolve, flat, B, chunk_size, progress, *, label_bytes,
         be = engine.backend_for(rc.backend, contacts=contacts, summands=summands)
         return solver_bytes(rc, be, label_bytes) + extra_bytes
 
+    if chunk_size is None and not driver.is_traced(flat):
+        rc = resolve(cfg)
+        be = engine.backend_for(rc.backend, contacts=contacts, summands=summands)
+        chunk_size = driver.default_chunk(bytes_per_grasp(rc), solver_reserved_bytes(be))
     return driver.solve_with_retry(
         make_fn, cfg, resolve, flat, B, chunk_size=chunk_size,
         bytes_per_grasp=bytes_per_grasp,

@@ -15,7 +15,9 @@ gradient is attached around it by the metrics.
 
 from __future__ import annotations
 
+import ctypes
 import os
+import warnings
 from typing import NamedTuple, Optional
 
 import jax
@@ -23,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gqjax import defaults
+from gqjax.engine import cuda_build
 from gqjax.engine.types import Quality, ResolvedConfig, Solution, Status
 from gqjax.support import ContactOracle, MinkowskiOracle, PointSetOracle, TaskSupport
 
@@ -33,32 +36,83 @@ except ImportError:  # pragma: no cover - depends on the build
 
 _NORM_CODES = {"l1": 0, "linf": 1, "linf0": 2}
 _TASK_CODES = {None: 0, "polytope": 1, "ellipsoid": 2}
+_HANDLERS = ("contacts", "points", "minkowski")
 _registered: set = set()
+_cuda_state: dict = {}
+
+
+def _is_cuda(platform: str) -> bool:
+    if platform == "cuda":
+        return True
+    if platform != "gpu":
+        return False
+    try:  # "gpu" is also ROCm's name; the handler is CUDA-only
+        return "cuda" in jax.devices("gpu")[0].client.platform_version.lower()
+    except Exception:  # noqa: BLE001 - no GPU client
+        return False
+
+
+def _cuda_library():
+    """The loaded CUDA handler library, or None (the reason is kept and
+    warned about once)."""
+    if "lib" in _cuda_state:
+        return _cuda_state["lib"]
+    lib = None
+    try:
+        path = cuda_build.installed_library()
+        if path is None:
+            major, minor = jax.devices("gpu")[0].compute_capability.split(".")
+            path = cuda_build.build(f"sm_{major}{minor}")
+        lib = ctypes.cdll.LoadLibrary(str(path))
+    except Exception as err:  # noqa: BLE001 - any failure means: use the JAX backend
+        warnings.warn(f"gqjax: the CUDA engine handler is unavailable ({err}); "
+                      "the pure-JAX engine runs on the GPU instead", RuntimeWarning,
+                      stacklevel=3)
+    _cuda_state["lib"] = lib
+    return lib
 
 
 def available(platform: Optional[str] = None) -> bool:
-    """Whether the compiled solver exists for ``platform`` (default: JAX's)."""
+    """Whether the compiled solver exists for ``platform`` (default: JAX's).
+
+    On a CUDA GPU this loads the handler library, building it once with the
+    CUDA compiler of ``gqjax[cuda]`` when ``pip install`` did not
+    (:mod:`gqjax.engine.cuda_build`).
+    """
     if _engine_ext is None:
         return False
     platform = platform or jax.default_backend()
-    return f"{platform}_handlers" in dir(_engine_ext)
+    if platform == "cpu":
+        return True
+    return _is_cuda(platform) and _cuda_library() is not None
 
 
 def _register(platform: str) -> None:
-    if platform in _registered:
+    key = "cpu" if platform == "cpu" else "cuda"
+    if key in _registered:
         return
-    handlers = getattr(_engine_ext, f"{platform}_handlers")
-    xla_platform = {"cpu": "cpu", "gpu": "CUDA", "cuda": "CUDA"}[platform]
-    for name, capsule in handlers.items():
-        jax.ffi.register_ffi_target(f"gqjax_{name}", capsule, platform=xla_platform)
-    _registered.add(platform)
+    if key == "cpu":
+        for name, capsule in _engine_ext.cpu_handlers.items():
+            jax.ffi.register_ffi_target(f"gqjax_{name}", capsule, platform="cpu")
+    else:
+        lib = _cuda_library()
+        for name in _HANDLERS:
+            fn = getattr(lib, f"Gq{name.capitalize()}Cuda")
+            jax.ffi.register_ffi_target(f"gqjax_{name}", jax.ffi.pycapsule(fn), platform="CUDA")
+    _registered.add(key)
+
+
+def workspace_bytes(facets: int, vertices: int, horizon: int, visible: int) -> int:
+    """One grasp's solver workspace in bytes (kernels/engine/solver.hpp)."""
+    return int(_engine_ext.workspace_bytes(int(facets), int(vertices), int(horizon),
+                                           int(visible)))
 
 
 class Params(NamedTuple):
     """The call's runtime parameters (layout: kernels/engine/handler.hpp)."""
 
     floats: np.ndarray  # (11,) float32
-    ints: np.ndarray    # (9,) int32
+    ints: np.ndarray    # (10,) int32
 
 
 def params(rc: ResolvedConfig, *, norm: str = "l1", task_kind: Optional[str] = None,
@@ -70,14 +124,43 @@ def params(rc: ResolvedConfig, *, norm: str = "l1", task_kind: Optional[str] = N
                   defaults.VISIBLE_ULPS_IN, defaults.DUPLICATE_ULPS_IN], np.float32)
     if threads is None:
         threads = int(os.environ.get("GQJAX_THREADS", "0") or 0)
-    if rc.explicit:
-        facets, horizon, visible = rc.facets, rc.horizon, rc.visible
-    else:
-        facets, horizon, visible = defaults.ffi_buffers(rc.max_iters, rc.facets, rc.horizon,
-                                                        rc.visible)
+    facets, horizon, visible = buffer_sizes(rc)
     i = np.array([rc.max_iters, rc.distance_iters, facets, rc.vertices, horizon, visible,
-                  _NORM_CODES[norm], _TASK_CODES[task_kind], threads], np.int32)
+                  _NORM_CODES[norm], _TASK_CODES[task_kind], threads,
+                  scratch_budget_mib()], np.int32)
     return Params(f, i)
+
+
+def _on_gpu() -> bool:
+    return jax.default_backend() != "cpu"
+
+
+def buffer_sizes(rc: ResolvedConfig):
+    """``(facets, horizon, visible)`` of the compiled solver for ``rc``: the
+    config's when given explicitly (or grown by a CAPACITY retry), else the
+    compiled defaults (lean ones on the GPU, gqjax.defaults)."""
+    if rc.explicit:
+        return rc.facets, rc.horizon, rc.visible
+    if _on_gpu():
+        return defaults.ffi_buffers(rc.max_iters, rc.facets, rc.horizon, rc.visible,
+                                    per_iter=defaults.FFI_GPU_FACETS_PER_ITER,
+                                    horizon_max=defaults.FFI_GPU_HORIZON_MAX)
+    return defaults.ffi_buffers(rc.max_iters, rc.facets, rc.horizon, rc.visible)
+
+
+def scratch_budget_mib() -> int:
+    """The CUDA handler's workspace budget (MiB): FFI_GPU_SCRATCH_MIB, at most
+    FFI_GPU_SCRATCH_FRACTION of the memory JAX reserved; 0 on the CPU."""
+    if not _on_gpu():
+        return 0
+    mib = defaults.FFI_GPU_SCRATCH_MIB
+    try:
+        limit = jax.devices()[0].memory_stats().get("bytes_limit", 0)
+    except Exception:  # noqa: BLE001 - backends without memory stats
+        limit = 0
+    if limit:
+        mib = min(mib, int(limit * defaults.FFI_GPU_SCRATCH_FRACTION) >> 20)
+    return max(int(mib), 64)
 
 
 def _out_types(batch, dtype, label_shape, label_dtype):
@@ -106,8 +189,9 @@ def solve_batched(oracles, fparams, iparams, task: Optional[TaskSupport] = None)
     Returns:
       A batched :class:`gqjax.engine.Solution`.
     """
-    platform = jax.default_backend()
-    _register(platform)
+    _register("cpu")
+    if jax.default_backend() != "cpu" and available():
+        _register(jax.default_backend())
     dtype = oracles.dtype
     if task is None:
         tdata = jnp.zeros((0, 6), dtype)

@@ -12,8 +12,10 @@ namespace gqeng {
 // Layout of the call's runtime parameters (gqjax/engine/ffi.py writes them).
 enum FParam { kTolRel, kQFloor, kGapUlps, kZeroUlps, kVisUlps, kDupUlps, kFlatUlps,
               kBoundaryUlps, kGapUlpsIn, kVisUlpsIn, kDupUlpsIn, kNumF };
+// kThreads: CPU worker threads (0: all cores).  kScratchMiB: the CUDA
+// handler's workspace budget (resident grasps x Workspace::bytes).
 enum IParam { kMaxIters, kDistIters, kFacets, kVertices, kHorizon, kVisible, kNormParam,
-              kTaskKind, kThreads, kNumI };
+              kTaskKind, kThreads, kScratchMiB, kNumI };
 
 template <class T>
 GQ_HD inline double eps_of() { return sizeof(T) == 4 ? 1.1920928955078125e-07 : kEps64; }
@@ -106,5 +108,72 @@ GQ_HD inline void write_labels(const MinkowskiOracle<T>& o, const Result& r, int
     for (int j = 0; j < o.m; ++j) out[i * o.m + j] = i < r.nlabels && idx[j] >= 0 ? idx[j] : 0;
   }
 }
+
+// One grasp of a batch, solved on a workspace: the row functors that both
+// handlers run (the CPU on a thread pool, CUDA one thread per grasp).
+template <class T>
+struct ContactRows {
+  const T* basis;   // (B, m, 4, 6)
+  const T* rim;     // (k, 4), k = 0: exact cone
+  const bool* mask; // (B, m)
+  int m, k, norm;
+  Task<T> task;
+  Settings s;
+  Sizes sz;
+  Outputs<T> out;
+  T* labels;        // (B, 7, m, 4)
+
+  GQ_HD void operator()(int64_t g, Workspace& ws) const {
+    ContactOracle<T> o{basis + g * m * 24, rim, mask + g * m, m, k, norm};
+    Solver<ContactOracle<T>, Task<T>> solver(o, task, s, ws, sz);
+    Result r;
+    solver.run(&r);
+    write_result(r, out, g);
+    write_labels(o, r, labels + g * kCorral * m * 4);
+  }
+};
+
+template <class T>
+struct PointRows {
+  const T* pts;     // (B, n, 6)
+  const bool* mask; // (B, n)
+  int n;
+  Task<T> task;
+  Settings s;
+  Sizes sz;
+  Outputs<T> out;
+  int32_t* labels;  // (B, 7)
+
+  GQ_HD void operator()(int64_t g, Workspace& ws) const {
+    PointOracle<T> o{pts + g * n * kDim, mask + g * n, n};
+    Solver<PointOracle<T>, Task<T>> solver(o, task, s, ws, sz);
+    Result r;
+    solver.run(&r);
+    write_result(r, out, g);
+    write_labels(o, r, labels + g * kCorral);
+  }
+};
+
+template <class T>
+struct MinkowskiRows {
+  const T* sets;    // (B, m, k, 6)
+  const bool* mask; // (B, m, k)
+  int m, k;
+  Task<T> task;
+  Settings s;
+  Sizes sz;
+  Outputs<T> out;
+  int32_t* labels;  // (B, 7, m)
+
+  GQ_HD void operator()(int64_t g, Workspace& ws) const {
+    const int64_t per = (int64_t)m * k;
+    MinkowskiOracle<T> o{sets + g * per * kDim, mask + g * per, m, k};
+    Solver<MinkowskiOracle<T>, Task<T>> solver(o, task, s, ws, sz);
+    Result r;
+    solver.run(&r);
+    write_result(r, out, g);
+    write_labels(o, r, labels + g * kCorral * m);
+  }
+};
 
 }  // namespace gqeng
