@@ -205,6 +205,15 @@ FFI_HORIZON_MAX = 4096
 GAP_FLOOR_ULPS_IN = 0.5
 VISIBLE_ULPS_IN = 0.25
 DUPLICATE_ULPS_IN = 0.25
+# Rounding floor of a non-force-closure gap, in float64 ulps of S^2 / |x|
+# (|x| = the distance of the origin from W): the separating direction
+# -x / |x| is only known to eps S / |x| in angle, so the upper bound h_W(u)
+# carries an error of about eps S^2 / |x|.  Measured: Wolfe's method stalls
+# at 0.45-0.5 of that on the near-boundary grasps of the shared meshes
+# (gaps 4e-13 to 2.5e-12 S at |x| = 3e-4 to 4e-5 S), which the flat floor
+# (GAP_FLOOR_ULPS_64) called DEGENERATE; 16 leaves a 30x margin.  The value
+# (-|x|) is accurate to eps regardless: only the certificate is this wide.
+DIRECTION_ULPS_64 = 16.0
 # Contacts per grasp / summands per Minkowski sum the compiled oracles hold
 # (fixed local arrays in kernels/engine/support.hpp).
 FFI_MAX_CONTACTS = 16
@@ -571,12 +580,14 @@ VALIDATE_LS_ITERATIONS = 8
 VALIDATE_DENSITY = 1000.0
 VALIDATE_PARK_DISTANCE_REL = 10.0
 # Balanced squeeze (gqjax.validate.balanced_squeeze): contact forces are
-# non-negative combinations of VALIDATE_LP_EDGES cone edges per contact, on a
-# cone of friction VALIDATE_LP_CONE_FRACTION * mu.  MuJoCo's pyramidal cone
-# (edges n +- mu t1, n +- mu t2 in a contact frame of its choosing) contains
-# the circular cone of mu / sqrt(2) whatever that frame, so forces in it are
-# inside the simulated friction cone.
-VALIDATE_LP_EDGES = 8
+# non-negative combinations of cone edges.  By default the edges are MJX's
+# own pyramidal cone, n +- mu t1, n +- mu t2 in the contact frame MJX builds
+# from the normal (mujoco.mjx math.make_frame: t1 = the unit projection of y,
+# or of z when |n_y| >= 0.5; t2 = n x t1), so the commanded forces are inside
+# the simulated friction cone and use all of it.  The alternative (cone=k):
+# k edges inscribed in the circular cone of VALIDATE_LP_CONE_FRACTION * mu;
+# 1/sqrt(2) puts that circle inside MuJoCo's pyramid whatever its frame.
+VALIDATE_LP_CONE = "mujoco"
 VALIDATE_LP_CONE_FRACTION = 0.7071067811865476
 # The LP maximises the least edge weight t (every edge carries at least
 # t / (active edges) of the unit total) and pays VALIDATE_LP_PENALTY per unit
@@ -585,7 +596,7 @@ VALIDATE_LP_CONE_FRACTION = 0.7071067811865476
 # below it), one without gets the least net wrench within 1 / PENALTY.
 VALIDATE_LP_PENALTY = 1e3
 # Interior-point iterations (Mehrotra predictor-corrector, float64): the
-# problems (7 rows, 8m + 13 columns) converge to 1e-9 in 10-15 iterations;
+# problems (7 rows, 4m + 13 columns) converge to 1e-9 in 10-15 iterations;
 # the iterate with the smallest residual-plus-gap is kept, so extra
 # iterations cannot spoil a converged one.  Stop test: gap and residuals
 # below VALIDATE_LP_STOP.
@@ -604,3 +615,62 @@ VALIDATE_BATCH_CPU = 256
 # run (18 runs x 250 steps) went from 0.2 s to 0.45 s; larger chunks run
 # long enough for the optimised program to pay back.
 VALIDATE_CPU_FAST_COMPILE_MAX = 16
+
+
+# --- Contact planner: bundle trust-region ascent (gqjax.plan.ascent) ---------
+# Lengths are fractions of the object size (the largest vertex distance from
+# the centre), so a mesh in mm, cm or m plans the same grasps.
+# Faces searched per contact per step (gqjax.plan.local_surface): the K
+# allowed faces nearest the contact's current face.  64 keeps the local
+# projection exact for steps up to r_64 / 2 - delta (about 0.06-0.09 of the
+# size on a 1280-face blob); below that the step is clipped to the reach.
+PLAN_LOCAL_FACES = 64
+# Floor of that per-contact reach: on very dense meshes the exact reach
+# would stall the ascent, so steps up to this are allowed (the contact then
+# lands on the closest listed face, still on the surface).
+PLAN_LOCAL_REACH_FLOOR_REL = 0.01
+# Offset of the contacts' anchor points outside the surface (the radius of
+# the rounded edges they travel around; see gqjax.surface).  Smaller than
+# the Adam planner's 0.05, which would eat most of the local reach.
+PLAN_OFFSET_REL = 0.02
+# Trust radius: the largest contact displacement of a step.  Starts at
+# PLAN_STEP_REL, grows by PLAN_STEP_GROW after an accepted step (an
+# increase of the objective), shrinks by PLAN_STEP_SHRINK after a rejected
+# one, capped at PLAN_STEP_MAX_REL; a seed whose radius falls below
+# PLAN_STEP_MIN_REL (11 rejections in a row from the start) is stalled.
+PLAN_STEP_REL = 0.05
+PLAN_STEP_MAX_REL = 0.2
+PLAN_STEP_MIN_REL = 1e-3
+PLAN_STEP_GROW = 1.5
+PLAN_STEP_SHRINK = 0.7
+# A run also ends (and its seed restarts) after this many steps: a seed that
+# still creeps up by tiny accepted steps has found its basin.
+PLAN_RUN_STEPS_MAX = 100
+# Gradients kept per seed (the current point's and those of the rejected
+# trial points since the last accepted step); the step direction is the
+# minimum-norm point of their convex hull, computed with this many
+# accelerated projected-gradient iterations on the simplex (median relative
+# error 2e-4 against 2000 iterations on random 8 x 9 bundles).
+PLAN_BUNDLE = 8
+PLAN_MIN_NORM_ITERS = 16
+# Fresh seeds are the best (by the ascent objective) of PLAN_SCREEN random
+# area-weighted grasps each.
+PLAN_SCREEN = 4
+# Restarts: this fraction starts from a perturbed elite (a grasp among the
+# best PLAN_ELITE_TOP_FRACTION of the runs finished or under way), the rest
+# from fresh screened seeds.  The perturbation is a tangent Gaussian of
+# PLAN_ELITE_SIGMA_REL per contact (clipped to the local reach).  Measured on
+# a deformed icosphere (exact L1, mu 0.5, 3 contacts, 64 seeds, 20 s CPU):
+# fractions 0 / 0.5 / 0.8 gave a top-64 distinct median of 1.02 / 1.27 / 1.24
+# times the best random grasp of the same time, and 39 / 137 / 186 distinct
+# grasps above it; sigma 0.05 / 0.1 / 0.2 at 0.5 gave 1.11 / 1.27 / 1.21.
+PLAN_ELITE_FRACTION = 0.8
+PLAN_ELITE_TOP_FRACTION = 0.125
+PLAN_ELITE_SIGMA_REL = 0.1
+# Exact (circular) L1 cones are ascended on their inscribed pyramid with this
+# many edges (W_k is inside W, so its value is a lower bound), then the
+# returned grasps are certified under the exact model: on force-closure
+# grasps the exact solve costs about 9x the 8-edge one (64 top grasps of a
+# random draw: 2845 us vs 321 us per grasp on the 2-core box), with a rank
+# correlation of 0.967 between the two values.
+PLAN_SURROGATE_EDGES = 8

@@ -97,7 +97,8 @@ def run_chunked(fn: Callable, args: Sequence, batch: int, *, chunk_size: Optiona
         size = min(bucket(batch), chunk)
         out = fn(*_pad_rows(list(args), size))
         out = jax.tree_util.tree_map(lambda x: x[:batch], out)
-        if progress is not None:
+        if progress is not None:  # on completion, not on dispatch
+            jax.block_until_ready(out)
             progress(batch, batch)
         return out
     outs = []

@@ -111,7 +111,7 @@ def workspace_bytes(facets: int, vertices: int, horizon: int, visible: int) -> i
 class Params(NamedTuple):
     """The call's runtime parameters (layout: kernels/engine/handler.hpp)."""
 
-    floats: np.ndarray  # (11,) float32
+    floats: np.ndarray  # (12,) float32
     ints: np.ndarray    # (10,) int32
 
 
@@ -121,7 +121,8 @@ def params(rc: ResolvedConfig, *, norm: str = "l1", task_kind: Optional[str] = N
     f = np.array([rc.tol, defaults.Q_FLOOR, defaults.GAP_FLOOR_ULPS_64, defaults.ZERO_ULPS_64,
                   defaults.VISIBLE_ULPS_64, defaults.DUPLICATE_ULPS_64, defaults.FLAT_ULPS_IN,
                   defaults.BOUNDARY_ULPS_IN, defaults.GAP_FLOOR_ULPS_IN,
-                  defaults.VISIBLE_ULPS_IN, defaults.DUPLICATE_ULPS_IN], np.float32)
+                  defaults.VISIBLE_ULPS_IN, defaults.DUPLICATE_ULPS_IN,
+                  defaults.DIRECTION_ULPS_64], np.float32)
     if threads is None:
         threads = int(os.environ.get("GQJAX_THREADS", "0") or 0)
     facets, horizon, visible = buffer_sizes(rc)

@@ -11,7 +11,7 @@ namespace gqeng {
 
 // Layout of the call's runtime parameters (gqjax/engine/ffi.py writes them).
 enum FParam { kTolRel, kQFloor, kGapUlps, kZeroUlps, kVisUlps, kDupUlps, kFlatUlps,
-              kBoundaryUlps, kGapUlpsIn, kVisUlpsIn, kDupUlpsIn, kNumF };
+              kBoundaryUlps, kGapUlpsIn, kVisUlpsIn, kDupUlpsIn, kDirUlps, kNumF };
 // kThreads: CPU worker threads (0: all cores).  kScratchMiB: the CUDA
 // handler's workspace budget (resident grasps x Workspace::bytes).
 enum IParam { kMaxIters, kDistIters, kFacets, kVertices, kHorizon, kVisible, kNormParam,
@@ -27,6 +27,7 @@ inline Settings read_settings(const float* f, const int32_t* i) {
   s.zero_ulps = f[kZeroUlps]; s.vis_ulps = f[kVisUlps]; s.dup_ulps = f[kDupUlps];
   s.flat_ulps_in = f[kFlatUlps]; s.boundary_ulps_in = f[kBoundaryUlps];
   s.gap_ulps_in = f[kGapUlpsIn]; s.vis_ulps_in = f[kVisUlpsIn]; s.dup_ulps_in = f[kDupUlpsIn];
+  s.dir_ulps = f[kDirUlps];
   s.eps_in = eps_of<T>();
   s.max_iters = i[kMaxIters]; s.distance_iters = i[kDistIters]; s.facets = i[kFacets];
   s.vertices = i[kVertices]; s.horizon = i[kHorizon]; s.visible = i[kVisible];

@@ -77,6 +77,10 @@ struct Settings {
   // structure by a few float32 ulps, so near-coplanar facets sit that far
   // apart and the float64 margins alone would let insertions fail.
   double gap_ulps_in, vis_ulps_in, dup_ulps_in;
+  // Rounding floor of a distance-phase gap, in float64 ulps of S * S / |x|:
+  // the separating direction u = -x / |x| is known to eps S / |x| in angle,
+  // so h_W(u) (the upper bound) is uncertain by about eps S^2 / |x|.
+  double dir_ulps;
   int max_iters;         // hull-growth insertions
   int distance_iters;    // distance-phase major iterations
   int facets;            // facet capacity
@@ -375,6 +379,10 @@ class Solver {
   GQ_HD double tol_abs(double q) const {
     return fmax(c_.tol_rel * fmax(fabs(q), c_.q_floor * S_), gap_floor_);
   }
+  // The same for a distance-phase gap at |x| = nx (Settings::dir_ulps).
+  GQ_HD double tol_dist(double nx) const {
+    return fmax(tol_abs(-nx), nx > 0 ? c_.dir_ulps * kEps64 * S_ * (S_ / nx) : 0.0);
+  }
 
   GQ_HD void init(Result* r) {
     r->lower = -INFINITY; r->upper = INFINITY; r->task_scale = 1.0;
@@ -412,7 +420,7 @@ class Solver {
       double h = o_.support(u, p);
       if (h < upper_) { upper_ = h; for (int k = 0; k < kDim; ++k) upper_dir_[k] = u[k]; }
       double lower = -nx;
-      double tabs = tol_abs(lower);
+      double tabs = tol_dist(nx);
       if (upper_ - lower <= tabs) { dist_converged_ = true; break; }
       bool dup = false;
       for (int i = 0; i < nc_; ++i) {
@@ -942,7 +950,7 @@ class Solver {
     if (!inside_) {
       lower = -nx;
       upper = t_.active() ? fmin(upper_, 0.0) : upper_;
-      converged = dist_converged_ || upper - lower <= tol_abs(lower);
+      converged = dist_converged_ || upper - lower <= tol_dist(nx);
       // A stalled distance phase is optimal to rounding; an open gap above
       // the floor then means the oracle's rounding stopped Wolfe.
       if (!converged && dist_stalled_) degenerate = true;
