@@ -73,6 +73,7 @@ def grasps(source, mesh, n, m, seed):
 
 
 def run_one(gqjax, jax, name, m, cone, norm, mu, tol, source, mesh, a):
+    from gqjax import defaults
     p, n = grasps(source, mesh, a.batch, m, seed=20)
     scale = 1.0 / float(np.max(np.linalg.norm(p.reshape(-1, 3), axis=1)))
     model = gqjax.GraspModel(friction=mu, cone=cone, norm=norm, torque_scale=scale)
@@ -92,6 +93,16 @@ def run_one(gqjax, jax, name, m, cone, norm, mu, tol, source, mesh, a):
     for flag in ("CONVERGED", "NOT_FORCE_CLOSURE", "DEGENERATE", "MAX_ITERATIONS", "CAPACITY",
                  "INVALID_INPUT", "BOUNDARY"):
         row[f"status_{flag.lower()}"] = int(np.sum(st & int(getattr(gqjax.Status, flag)) > 0))
+    for layout in a.layouts:
+        if layout == defaults.FFI_GPU_LAYOUT:
+            continue
+        default, defaults.FFI_GPU_LAYOUT = defaults.FFI_GPU_LAYOUT, layout
+        try:
+            tl = common.time_call(fn, repeats=a.repeats)
+        finally:
+            defaults.FFI_GPU_LAYOUT = default
+        row[f"layout_{layout}_grasps_per_s"] = a.batch / tl["median_s"]
+    row["layout"] = defaults.FFI_GPU_LAYOUT
     if fc.any():
         idx = np.resize(np.flatnonzero(fc), a.batch)
         pf, nf = p[idx], n[idx]
@@ -149,6 +160,8 @@ def main():
     ap.add_argument("--cpu-batch", type=int, default=8192, help="grasps for the CPU handler")
     ap.add_argument("--no-cpu", action="store_true", help="skip the CPU baselines")
     ap.add_argument("--big", type=int, default=10_000_000, help="0 skips the big batch")
+    ap.add_argument("--layouts", nargs="*", default=["soa", "contiguous"],
+                    help="CUDA workspace layouts to time (the default one first)")
     ap.add_argument("--name", default="engine_gpu")
     a = ap.parse_args()
 

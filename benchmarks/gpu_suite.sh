@@ -8,6 +8,7 @@
 #   bash benchmarks/gpu_suite.sh R   # stage Q cut to about 4 minutes
 #   bash benchmarks/gpu_suite.sh C   # remaining engine workloads, seed 002, common grasp (issue 7)
 #   bash benchmarks/gpu_suite.sh G   # issue 20: CUDA handler tests (pytest -m gpu) + short benchmark
+#   bash benchmarks/gpu_suite.sh g   # stage G cut to about 6 minutes
 #   bash benchmarks/gpu_suite.sh H   # issue 20: the full CUDA benchmark (all workloads, 10^7 batch)
 # Wheels for what the device image lacks (mujoco, mjx, trimesh, ...) are
 # carried in .whl/ and installed with --target; results go to $OUT and
@@ -106,10 +107,21 @@ case "$STAGE" in
         --lanes 8192 --small-facets 0 --public-configs lanes=8192 \
         horizon=256,visible=256 capacity=1031,horizon=257,visible=257 --name engine_tune_exact
     ;;
-  G)  # issue 20, first call: GPU-vs-CPU handler tests, then the three target workloads
+  G)  # issue 20 in one call: GPU-vs-CPU handler tests, the workloads, the 10^7 batch
     run gpu_tests 150 python3 -m pytest -q -x -m gpu -p no:cacheprovider "$R/tests/test_engine_gpu.py"
-    run engine_gpu 230 python3 "$R/benchmarks/bench_engine_gpu.py" --only l1_m4_k8 exact_l1_m4 \
-        exact_linf_m5 --sources box --repeats 2 --qhull 16 --big 0 --name engine_gpu_short
+    run engine_gpu 200 python3 "$R/benchmarks/bench_engine_gpu.py" --only l1_m4_k8 exact_l1_m4 \
+        exact_linf_m5 --sources box mesh --repeats 2 --qhull 16 --big 0 --name engine_gpu
+    run engine_gpu_more 90 python3 "$R/benchmarks/bench_engine_gpu.py" --only l1_m4_k32 \
+        exact_linf_m3 exact_linf_m4 --sources box --repeats 2 --qhull 8 --big 0 --name engine_gpu_more
+    run engine_gpu_big 70 python3 "$R/benchmarks/bench_engine_gpu.py" --only none --big 10000000 \
+        --name engine_gpu_big
+    ;;
+  g)  # stage G cut to about 6 minutes (little device time left)
+    run gpu_tests 120 python3 -m pytest -q -x -m gpu -p no:cacheprovider "$R/tests/test_engine_gpu.py"
+    run engine_gpu 170 python3 "$R/benchmarks/bench_engine_gpu.py" --only l1_m4_k8 exact_l1_m4 \
+        exact_linf_m5 --sources box mesh --repeats 2 --qhull 8 --cpu-batch 4096 --big 0 --name engine_gpu
+    run engine_gpu_big 50 python3 "$R/benchmarks/bench_engine_gpu.py" --only none --big 10000000 \
+        --name engine_gpu_big
     ;;
   H)  # issue 20: every workload, both sources, CPU baselines, the 10^7 batch
     run engine_gpu 540 python3 "$R/benchmarks/bench_engine_gpu.py" --repeats 3 --name engine_gpu

@@ -522,6 +522,10 @@ FFI_GPU_SCRATCH_FRACTION = 0.25
 # buffers (CAPACITY).  Results do not depend on buffer sizes, so CPU and GPU
 # agree row for row.
 FFI_GPU_FACETS_PER_ITER = 16
+# The CUDA workspace layout: "soa" (structure of arrays across the grasps in
+# flight: a warp's loads of one element coalesce) or "contiguous" (one block
+# per grasp: a thread's facets share cache lines).  A runtime parameter.
+FFI_GPU_LAYOUT = "soa"
 FFI_GPU_HORIZON_MAX = 1024
 
 
@@ -606,9 +610,16 @@ VALIDATE_LP_STOP = 1e-9
 # force) is below this; the LP reaches ~1e-9 when a balanced one exists.
 VALIDATE_LP_BALANCE_TOL = 1e-6
 # Grasps per device batch when simulate() is given no batch_size: the batch
-# is chunked and padded so every chunk reuses one compiled program.
+# is chunked and padded so every chunk reuses one compiled program.  On CPU
+# the chunk stays at 32 grasps (192 runs): on the 2-core dev box (JAX
+# 0.10.2, MuJoCo 4.1.0) one chunk of 64 (or 48) random box grasps deadlocked
+# inside XLA's CPU runtime (every thread in a futex wait, no CPU use, three
+# times out of three, with or without XNNPACK, Eigen threads or the
+# concurrency scheduler), while the same 64 grasps ran in two chunks of 32,
+# or in one chunk pinned to one core (taskset).  Throughput on CPU is the
+# same either way (~3 validations/s on that box).
 VALIDATE_BATCH_ACCELERATOR = 4096
-VALIDATE_BATCH_CPU = 256
+VALIDATE_BATCH_CPU = 32
 # CPU chunks of at most this many grasps compile with XLA's backend
 # optimisation off (xla_backend_optimization_level 0): on the 2-core dev box
 # that cut the compile of a 3-grasp box program from 11 s to 5 s while its

@@ -37,6 +37,7 @@ except ImportError:  # pragma: no cover - depends on the build
 _NORM_CODES = {"l1": 0, "linf": 1, "linf0": 2}
 _TASK_CODES = {None: 0, "polytope": 1, "ellipsoid": 2}
 _HANDLERS = ("contacts", "points", "minkowski")
+_GPU_LAYOUTS = {"soa": 0, "contiguous": 1}
 _registered: set = set()
 _cuda_state: dict = {}
 
@@ -112,7 +113,7 @@ class Params(NamedTuple):
     """The call's runtime parameters (layout: kernels/engine/handler.hpp)."""
 
     floats: np.ndarray  # (12,) float32
-    ints: np.ndarray    # (10,) int32
+    ints: np.ndarray    # (11,) int32
 
 
 def params(rc: ResolvedConfig, *, norm: str = "l1", task_kind: Optional[str] = None,
@@ -128,7 +129,7 @@ def params(rc: ResolvedConfig, *, norm: str = "l1", task_kind: Optional[str] = N
     facets, horizon, visible = buffer_sizes(rc)
     i = np.array([rc.max_iters, rc.distance_iters, facets, rc.vertices, horizon, visible,
                   _NORM_CODES[norm], _TASK_CODES[task_kind], threads,
-                  scratch_budget_mib()], np.int32)
+                  scratch_budget_mib(), _GPU_LAYOUTS[defaults.FFI_GPU_LAYOUT]], np.int32)
     return Params(f, i)
 
 

@@ -2,10 +2,13 @@
 // CPU handler (handler.hpp), one thread per grasp.
 //
 // A persistent grid: as many threads as the GPU keeps resident (capped by
-// the workspace budget and the batch), each owning one slot of a
-// structure-of-arrays workspace (element j of slot t at j * slots + t, so a
-// warp's loads of the same element coalesce), pulling grasps from an atomic
-// counter until the batch is done.  Long grasps therefore never hold short
+// the workspace budget and the batch), each owning one slot of the
+// workspace, pulling grasps from an atomic counter until the batch is done.
+// The workspace is a structure of arrays across slots (element j of slot t
+// at j * slots + t, so a warp's loads of the same element coalesce) or, with
+// kGpuLayout = 1, one contiguous block per slot (better when a warp's
+// threads touch different facets, as hull growth does); both are measured
+// (benchmarks/bench_engine_gpu.py --layouts).  Long grasps therefore never hold short
 // ones, and the workspace is slots x Workspace::bytes whatever the batch.
 //
 // The call's parameter arrays live on the device; they are copied to the
@@ -29,11 +32,15 @@ constexpr int kBlock = 128;
 
 template <class Rows>
 __global__ void __launch_bounds__(kBlock) solve_rows(Rows rows, char* scratch, int64_t slots,
+                                                     int64_t per, int contiguous,
                                                      unsigned long long* counter, int64_t B) {
   const int64_t slot = (int64_t)blockIdx.x * blockDim.x + threadIdx.x;
   if (slot >= slots) return;
   Workspace ws;
-  ws.bind(scratch, rows.sz, slots, slot);
+  if (contiguous)
+    ws.bind(scratch + slot * per, rows.sz, 1, 0);
+  else
+    ws.bind(scratch, rows.sz, slots, slot);
   for (;;) {
     const int64_t g = (int64_t)atomicAdd(counter, 1ULL);
     if (g >= B) break;
@@ -60,12 +67,14 @@ struct CudaRunner {
   cudaStream_t stream;
   ffi::ScratchAllocator* scratch;
   int64_t budget_bytes;
+  int contiguous;
 
   template <class Rows>
   ffi::Error operator()(int64_t B, const Rows& rows) const {
     if (B <= 0) return ffi::Error::Success();
     auto kernel = solve_rows<Rows>;
-    const int64_t per = Workspace::bytes(rows.sz);
+    // Rounded so that each contiguous block keeps the doubles aligned.
+    const int64_t per = (Workspace::bytes(rows.sz) + 255) & ~int64_t(255);
     int64_t slots = std::min(resident_threads(kernel), budget_bytes / per);
     slots = std::min(slots, (B + kBlock - 1) / kBlock * kBlock);
     if (slots < 1)
@@ -83,7 +92,7 @@ struct CudaRunner {
     if (auto e = cudaMemsetAsync(counter, 0, sizeof(unsigned long long), stream))
       return cuda_error(e, "memset");
     const int64_t grid = (slots + kBlock - 1) / kBlock;
-    kernel<<<(unsigned)grid, kBlock, 0, stream>>>(rows, base, slots, counter, B);
+    kernel<<<(unsigned)grid, kBlock, 0, stream>>>(rows, base, slots, per, contiguous, counter, B);
     if (auto e = cudaGetLastError()) return cuda_error(e, "launch");
     return ffi::Error::Success();
   }
@@ -113,7 +122,7 @@ ffi::Error ContactsImpl(cudaStream_t stream, ffi::ScratchAllocator scratch, ffi:
                         Out labels) {
   HostParams h;
   if (auto e = host_params(stream, fp, ip, &h); e.failure()) return e;
-  CudaRunner run{stream, &scratch, budget(h)};
+  CudaRunner run{stream, &scratch, budget(h), h.i[kGpuLayout]};
   Rets r{lo, hi, dir, wts, ts, st, it, dg};
   return contacts_call(run, h.f, h.i, basis, rim, mask, task, r, labels);
 }
@@ -124,7 +133,7 @@ ffi::Error SetsImpl(cudaStream_t stream, ffi::ScratchAllocator scratch, ffi::Any
                     Out wts, Out ts, IOut st, IOut it, IOut dg, IOut labels) {
   HostParams h;
   if (auto e = host_params(stream, fp, ip, &h); e.failure()) return e;
-  CudaRunner run{stream, &scratch, budget(h)};
+  CudaRunner run{stream, &scratch, budget(h), h.i[kGpuLayout]};
   Rets r{lo, hi, dir, wts, ts, st, it, dg};
   return sets_call<kMinkowski>(run, h.f, h.i, pts, mask, task, r, labels);
 }

@@ -14,8 +14,10 @@ enum FParam { kTolRel, kQFloor, kGapUlps, kZeroUlps, kVisUlps, kDupUlps, kFlatUl
               kBoundaryUlps, kGapUlpsIn, kVisUlpsIn, kDupUlpsIn, kDirUlps, kNumF };
 // kThreads: CPU worker threads (0: all cores).  kScratchMiB: the CUDA
 // handler's workspace budget (resident grasps x Workspace::bytes).
+// kGpuLayout: the CUDA workspace layout, 0 structure-of-arrays across the
+// resident grasps, 1 one contiguous block per grasp.
 enum IParam { kMaxIters, kDistIters, kFacets, kVertices, kHorizon, kVisible, kNormParam,
-              kTaskKind, kThreads, kScratchMiB, kNumI };
+              kTaskKind, kThreads, kScratchMiB, kGpuLayout, kNumI };
 
 template <class T>
 GQ_HD inline double eps_of() { return sizeof(T) == 4 ? 1.1920928955078125e-07 : kEps64; }
