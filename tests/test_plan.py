@@ -217,6 +217,13 @@ def test_hand_planner_end_to_end(hand_planned):
     np.testing.assert_allclose(d, 0.009, atol=HP.CONTACT_TOL_REL * pm.size)
     j = np.asarray(r.joints)[valid]
     assert (j >= hand.joint_lower - 1e-12).all() and (j <= hand.joint_upper + 1e-12).all()
+    # Per-grasp penetration (raw, metres) and limit violations are reported.
+    pen = np.asarray(r.penetration_depth)
+    assert pen.shape == (SEEDS,) and (pen >= 0).all()
+    # Valid: at most the tolerance beyond the tolerance-free penalty's zero.
+    assert (pen[valid] <= 2 * HP.PENETRATION_TOL_REL * pm.size + 1e-9).all()
+    assert (np.asarray(r.penetration) <= pen + 1e-12).all()
+    assert (np.asarray(r.limit_violation)[valid] <= gqjax.defaults.LIMIT_TOL_REL).all()
     # The planner improves on its initial configurations.
     hj = r.history["objective"]
     assert np.median(hj[-1]) > np.median(hj[0])

@@ -97,6 +97,12 @@ class HandPlanResult(NamedTuple):
         ``learning_rate``, ``best_so_far`` (best valid quality) (T,).
       order: (S,) original seed of each row.
       wall_time: seconds for the call (compilation included).
+      penetration_depth: (S,) deepest collision-sphere penetration in
+        metres, tolerance not subtracted (``max(r_k - phi(c_k), 0)``, SDF grid).
+      limit_violation: (S,) largest joint-limit violation (fraction of the
+        joint's range) plus the summed tendon-limit violations (fraction of
+        their ranges) at the returned configuration (joints are clipped to
+        their limits first, so only couplings can leave a violation).
     """
 
     qpos: jax.Array
@@ -116,6 +122,8 @@ class HandPlanResult(NamedTuple):
     history: dict
     order: np.ndarray
     wall_time: float
+    penetration_depth: Optional[jax.Array] = None
+    limit_violation: Optional[jax.Array] = None
 
 
 class HandParams(NamedTuple):
@@ -162,7 +170,9 @@ def _hand_one(surface, grid, ha, mx, d0, w: HandWeights, pos, quat, u):
              & (jnp.max(lim, initial=0.0) <= defaults.LIMIT_TOL_REL)
              & (tend_sum <= defaults.LIMIT_TOL_REL))
     aux = dict(point=pr.point, normal=pr.normal, face=pr.face, gap=gap,
-               depth=jnp.max(depth, initial=0.0), tips=pose.tips, qpos=pose.qpos, wrist=wrist)
+               depth=jnp.max(depth, initial=0.0), tips=pose.tips, qpos=pose.qpos, wrist=wrist,
+               raw_depth=jnp.max(jax.nn.relu(ha.sphere_radius - phi), initial=0.0),
+               limit=jnp.max(lim, initial=0.0) + tend_sum)
     return penalty, valid, aux
 
 
@@ -408,4 +418,5 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
         tips=aux["tips"][oj], quality=tree_take(q, oj), contact_gap=aux["gap"][oj],
         penetration=aux["depth"][oj], valid=valid[oj], objective=J[oj], faces=faces[oj],
         initial_quality=init_q[oj], history=hist, order=order,
-        wall_time=time.perf_counter() - t0)
+        wall_time=time.perf_counter() - t0, penetration_depth=aux["raw_depth"][oj],
+        limit_violation=aux["limit"][oj])
