@@ -15,8 +15,11 @@ import gqjax
 from gqjax import hands, surface as S
 from gqjax.plan import (DISTINCT_TOL_REL, distinct_grasps, grasp_distance, plan_contacts,
                         plan_hand)
+from gqjax import defaults
+from gqjax.plan import ascent as A
 from gqjax.plan import contact_planner as CP
 from gqjax.plan import hand_planner as HP
+from gqjax.plan import local_surface as LS
 
 SEEDS = 8
 
@@ -54,9 +57,12 @@ def planned(obj):
 def test_contacts_lie_on_the_surface_and_are_sorted(obj, planned):
     pm, _ = obj
     r = planned
-    assert r.points.shape == (SEEDS, 3, 3) and r.normals.shape == (SEEDS, 3, 3)
+    N = len(r.points)
+    assert 1 <= N <= SEEDS
+    assert r.points.shape == (N, 3, 3) and r.normals.shape == (N, 3, 3)
     assert _brute_distance(pm.mesh, r.points).max() < 1e-6 * pm.size
-    np.testing.assert_allclose(np.linalg.norm(np.asarray(r.normals), axis=-1), 1.0, atol=1e-12)
+    assert _brute_distance(pm.mesh, r.initial_points).max() < 1e-6 * pm.size
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(r.normals), axis=-1), 1.0, atol=1e-6)
     # Inward normals: within the crease angle of their face's inward normal.
     fn = -np.asarray(pm.mesh.face_normals)[np.asarray(r.faces)]
     assert (np.sum(fn * np.asarray(r.normals), axis=-1) > 0).all()
@@ -66,45 +72,54 @@ def test_contacts_lie_on_the_surface_and_are_sorted(obj, planned):
     assert (np.diff(v[feas]) <= 0).all()
     assert r.history["quality"].shape == (31, SEEDS)
     assert (np.diff(r.history["time"]) >= 0).all()
-    assert sorted(r.order.tolist()) == list(range(SEEDS))
+    assert len(set(r.order.tolist())) == N
+    assert r.info["method"] == "bundle" and r.info["runs"] >= SEEDS
+    assert r.info["evaluations"] >= 31 * SEEDS
 
 
-def test_quality_is_the_engines_value_at_the_contacts(obj, planned):
-    # Re-evaluate the returned contacts: their free points (anchors) project
-    # back onto them, and the engine (inside the compiled step) gives the
-    # same certified values.  (A direct gqjax.ferrari_canny call would
-    # compile the engine once more for this file.)
+def test_returned_grasps_are_distinct(obj, planned):
     pm, _ = obj
-    pen = _penalties(pm)
-    d = np.linalg.norm(np.asarray(planned.anchors - planned.points), axis=-1)
-    np.testing.assert_allclose(d, CP.OFFSET_REL * pm.size, rtol=1e-9)
-    z = (planned.anchors - pm.surface.center) / pm.surface.size
-    J, q, p, n, f, feas, _ = _step_rows(obj, z, pen)
-    np.testing.assert_allclose(np.asarray(p), np.asarray(planned.points), atol=1e-12)
-    np.testing.assert_allclose(np.asarray(n), np.asarray(planned.normals), atol=1e-9)
-    np.testing.assert_allclose(np.asarray(q.value), np.asarray(planned.quality.value),
-                               rtol=1e-9, atol=1e-12)
-    np.testing.assert_array_equal(np.asarray(q.status), np.asarray(planned.quality.status))
-    np.testing.assert_array_equal(np.asarray(feas), np.asarray(planned.feasible))
-    assert (np.asarray(q.value) == np.asarray(q.lower)).all()
+    tol = planned.info["distinct_tol"]
+    assert tol == pytest.approx(DISTINCT_TOL_REL * pm.size)
+    p = np.asarray(planned.points)
+    for i in range(1, len(p)):
+        assert grasp_distance(p[i], p[:i]).min() > tol
+    assert planned.distinct.all()
+
+
+def test_quality_is_the_certified_value_at_the_contacts(obj, planned):
+    # The engine at exactly the returned contacts gives the returned values.
+    # The planner certifies [final; initial] contacts padded to 2 x seeds
+    # rows; the same shape here reuses that compiled engine program.
+    pm, model = obj
+    r = planned
+    N = len(r.points)
+    pts = np.concatenate([r.points, r.initial_points]).astype(np.float32)
+    nrm = np.concatenate([r.normals, r.initial_normals]).astype(np.float32)
+    pad = 2 * SEEDS - len(pts)
+    pts = np.concatenate([pts, np.repeat(pts[:1], pad, 0)])
+    nrm = np.concatenate([nrm, np.repeat(nrm[:1], pad, 0)])
+    q = gqjax.ferrari_canny(jnp.asarray(pts), jnp.asarray(nrm), model)
+    np.testing.assert_allclose(np.asarray(q.value[:N]), np.asarray(r.quality.value),
+                               rtol=1e-5, atol=1e-9)
+    np.testing.assert_array_equal(np.asarray(q.status[:N]), np.asarray(r.quality.status))
+    np.testing.assert_allclose(np.asarray(q.value[N:2 * N]), np.asarray(r.initial_quality),
+                               rtol=1e-5, atol=1e-9)
+    assert (np.asarray(r.quality.value) == np.asarray(r.quality.lower)).all()
+    # The anchors sit the offset above their contacts.
+    d = np.linalg.norm(np.asarray(r.anchors - r.points), axis=-1)
+    np.testing.assert_allclose(d, defaults.PLAN_OFFSET_REL * pm.size, rtol=1e-4)
 
 
 def test_planner_improves_on_its_initial_seeds(planned):
     v = np.asarray(planned.quality.value)
     v0 = np.asarray(planned.initial_quality)
-    assert v.max() >= v0.max()
+    # Each run's objective is monotone (accepted steps only), and here the
+    # ascent model is the model itself (8-edge cones), so Q only rises.
+    assert (v >= v0 - 1e-6 * np.abs(v).max()).all()
     assert np.median(v) > np.median(v0)
-    assert (v >= v0 - 1e-12).sum() >= SEEDS - 1       # best-so-far per seed, restarts aside
     assert planned.history["best_so_far"][-1] >= planned.history["best_so_far"][0]
     assert np.asarray(planned.quality.force_closure).mean() >= 0.5
-
-
-def _step_rows(obj, z, pen):
-    pm, model = obj
-    opt, st, _ = CP.init_optimizer(None, z, z.dtype)
-    st = CP.set_learning_rate(st, 0.0, z.dtype)
-    _, _, out = CP._contact_step(z, st, pm.surface, model, pen, optimizer=opt, config=None)
-    return out
 
 
 def _penalties(pm, offset=CP.OFFSET_REL):
@@ -116,10 +131,119 @@ def _penalties(pm, offset=CP.OFFSET_REL):
                         size=pm.surface.size)
 
 
+def _bundle_rows(obj, x, face):
+    """J and the gradient at raw points x (S, 3, 3) through the compiled step:
+    restarted rows take x as their trial, and the bundle's slot 0 is the
+    gradient of J there."""
+    pm, model = obj
+    dt = pm.dtype
+    pen = _penalties(pm, defaults.PLAN_OFFSET_REL)
+    local = LS.local_faces(pm, defaults.PLAN_LOCAL_FACES, offset=defaults.PLAN_OFFSET_REL * pm.size)
+    hyper = A.Hyper(*(jnp.asarray(v, dt) for v in (0.05 * pm.size, 0.2 * pm.size, 1.5, 0.7)))
+    st = A.empty_state(SEEDS, 3, dt, defaults.PLAN_BUNDLE)
+    args = CP.commit((st, jnp.ones(SEEDS, bool), jnp.asarray(x, dt), jnp.asarray(face, jnp.int32),
+                      pm.surface, local, model, pen, hyper))
+    new, _ = A.bundle_step(*args, config=None)
+    return np.asarray(new.objective, np.float64), np.asarray(new.bundle[:, 0], np.float64)
+
+
+def test_bundle_objective_gradient_matches_finite_differences(obj, planned):
+    # The gradient the ascent uses (through the local projection and the
+    # engine's envelope gradient) against central differences of J.
+    pm, _ = obj
+    x0 = np.asarray(planned.anchors[:1], np.float64)                   # (1, 3, 3)
+    f0 = np.searchsorted(pm.face_index, np.asarray(planned.faces[:1]))   # surface faces
+    rng = np.random.default_rng(0)
+    k = SEEDS // 2
+    v = rng.normal(size=(k, 3, 3))
+    h = 1e-4 * pm.size
+    x = np.concatenate([x0 + h * v, x0 - h * v])
+    J, _ = _bundle_rows(obj, x, np.repeat(f0, SEEDS, 0))
+    fd = (J[:k] - J[k:]) / (2 * h)
+    _, g = _bundle_rows(obj, np.repeat(x0, SEEDS, 0), np.repeat(f0, SEEDS, 0))
+    an = np.einsum("kij,ij->k", v, g[0])
+    # float32 J: differences carry ~1e-7 |J| / h of rounding.
+    np.testing.assert_allclose(an, fd, rtol=2e-2, atol=2e-2 * np.abs(fd).max())
+    assert np.abs(an).max() > 0
+
+
+def test_min_norm_direction_raises_every_facet_of_a_kink():
+    # At a kink of min(f1, f2) the single gradient lowers the other facet;
+    # the minimum-norm point of the bundle's hull raises both.
+    g = np.array([[[1.0, 0.2, 0.0], [-0.6, 1.0, 0.0], [0.1, 0.1, 0.1]]])      # (1, B=3, D=3)
+    mask = np.array([[True, True, False]])
+    d, w = A.min_norm_point(jnp.asarray(g), jnp.asarray(mask), iters=64)
+    d, w = np.asarray(d)[0], np.asarray(w)[0]
+    assert w[2] == 0 and abs(w.sum() - 1) < 1e-6
+    assert d @ g[0, 0] > 0 and d @ g[0, 1] > 0
+    assert g[0, 0] @ g[0, 1] < 0                 # the plain gradient lowers facet 2
+    # Against the exact minimiser of |w1 g1 + w2 g2| on the segment.
+    a, b = g[0, 0], g[0, 1]
+    t = np.clip((b - a) @ b / ((b - a) @ (b - a)), 0, 1)
+    np.testing.assert_allclose(d, t * a + (1 - t) * b, atol=1e-4)
+
+
+def test_local_projection_is_the_global_one_within_its_reach():
+    mesh = trimesh.creation.icosphere(subdivisions=1, radius=0.05)          # 80 faces
+    pm = S.prepare_surface(mesh)
+    delta = 0.02 * pm.size
+    local = LS.local_faces(pm, 16, offset=delta)
+    reach = np.asarray(local.reach)
+    assert np.isfinite(reach).all() and (reach > 0).all()
+    cand = np.asarray(local.candidates)
+    assert cand.shape == (len(pm.mesh.faces), 16)
+    assert (cand == np.arange(len(cand))[:, None]).any(axis=1).all()   # each face lists itself
+    rng = np.random.default_rng(1)
+    pts, faces = pm.sample(256, seed=3)
+    n_out = np.asarray(pm.mesh.face_normals)[faces]
+    anchor = pts + delta * n_out
+    step = rng.normal(size=pts.shape)
+    step *= (reach[faces] * rng.uniform(0, 0.999, len(pts)))[:, None] / np.linalg.norm(
+        step, axis=1, keepdims=True)
+
+    @jax.jit
+    def both(f, x):
+        loc = jax.vmap(lambda ff, y: LS.project_local(pm.surface, local, ff, y,
+                                                      jnp.asarray(delta, pm.dtype))[0])(f, x)
+        return loc, S.project_points(pm.surface, x)
+
+    loc, glob = both(jnp.asarray(faces, jnp.int32), jnp.asarray(anchor + step, pm.dtype))
+    np.testing.assert_allclose(np.asarray(loc.point), np.asarray(glob.point), atol=1e-6 * pm.size)
+    # (Faces may differ where the point lies on an edge shared by both.)
+    np.testing.assert_allclose(np.asarray(loc.distance), np.asarray(glob.distance),
+                               atol=1e-6 * pm.size)
+
+
+def test_scale_does_not_matter(obj, planned):
+    # The same object in millimetres, torque scale "radius" (1 / size):
+    # every length of the planner is relative to the size, so it plans the
+    # same grasps scaled by 1000 with the same (dimensionless) Q.
+    pm, model = obj
+    mm = _open_cylinder()
+    mm.apply_scale(1000.0)
+    with pytest.warns(UserWarning, match="mm"):                       # MeshScaleWarning
+        pmm = S.prepare_surface(mm)
+        model_mm = gqjax.GraspModel(friction=0.5, cone=8, torque_scale="radius",
+                                    center=tuple(pmm.center)).resolve(pmm.mesh)
+    r = plan_contacts(pmm, 3, model_mm, num_seeds=SEEDS, steps=30, key=0)
+    v, vm = np.asarray(planned.quality.value), np.asarray(r.quality.value)
+    assert vm.max() == pytest.approx(v.max(), rel=2e-2)
+    assert np.median(vm) == pytest.approx(np.median(v), rel=5e-2)
+    assert r.info["distinct_tol"] == pytest.approx(1000 * planned.info["distinct_tol"], rel=1e-6)
+
+
+def test_adam_method_still_runs(obj):
+    pm, model = obj
+    r = plan_contacts(pm, 3, model, num_seeds=SEEDS, steps=4, key=0, method="adam")
+    assert r.points.shape == (SEEDS, 3, 3) and r.info["method"] == "adam"
+    assert sorted(r.order.tolist()) == list(range(SEEDS))
+    assert r.distinct[0]
+
+
 def test_objective_gradient_matches_finite_differences(obj, planned):
+    # The Adam planner's step (global projection): its gradient of -sum J.
     pm, _ = obj
     pen = _penalties(pm)
-    # The best planned grasp, its contacts' free points on the offset surface.
     z0 = (planned.anchors[:1] - pm.surface.center) / pm.surface.size  # (1, 3, 3)
     rng = np.random.default_rng(0)
     v = rng.normal(size=(SEEDS // 2, 3, 3))
@@ -128,10 +252,17 @@ def test_objective_gradient_matches_finite_differences(obj, planned):
     J = np.asarray(_step_rows(obj, z, pen)[0])
     fd = (J[: SEEDS // 2] - J[SEEDS // 2:]) / (2 * h)
     g = np.asarray(_step_rows(obj, jnp.repeat(z0, SEEDS, 0), pen)[6][0])
-    # The step returns the gradient of -sum(J).
     an = np.einsum("kij,ij->k", v, -g)
     np.testing.assert_allclose(an, fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
     assert np.abs(an).max() > 0
+
+
+def _step_rows(obj, z, pen):
+    pm, model = obj
+    opt, st, _ = CP.init_optimizer(None, z, z.dtype)
+    st = CP.set_learning_rate(st, 0.0, z.dtype)
+    _, _, out = CP._contact_step(z, st, pm.surface, model, pen, optimizer=opt, config=None)
+    return out
 
 
 def test_forbidden_zones_are_avoided(obj):
@@ -163,7 +294,13 @@ def test_bad_arguments_raise(obj):
     with pytest.raises(ValueError, match="GraspModel"):
         plan_contacts(pm, 3, "model", num_seeds=2, steps=1)
     with pytest.raises(ValueError, match="schedule"):
-        plan_contacts(pm, 3, model, num_seeds=2, steps=1, schedule="bogus")
+        plan_contacts(pm, 3, model, num_seeds=2, steps=1, schedule="bogus", method="adam")
+    with pytest.raises(ValueError, match="method"):
+        plan_contacts(pm, 3, model, num_seeds=2, steps=1, method="sgd")
+    with pytest.raises(ValueError, match="num_results"):
+        plan_contacts(pm, 3, model, num_seeds=2, steps=1, num_results=0)
+    with pytest.raises(ValueError, match="ascent_model"):
+        plan_contacts(pm, 3, model, num_seeds=2, steps=1, ascent_model="fast")
     with pytest.raises(ValueError, match="Hand"):
         plan_hand(pm, "hand", model)
 

@@ -100,14 +100,31 @@ class PlanResult(NamedTuple):
         contacts' normals at crease edges; pass them back as ``init_points``
         of a new call to continue).
       initial_points: (S, m, 3) the seeds' starting contacts (same order).
-      initial_quality: (S,) the engine's value at the starting contacts.
+      initial_quality: (S,) the engine's value at the starting contacts
+        (``"bundle"``: the start of the run that ended in the row, certified
+        under the caller's model with ``initial_normals``).
       history: dict of numpy arrays, one row per evaluated iterate
         (T = steps + 1): ``quality`` (T, S) and ``objective`` (T, S) in the
         seeds' original order, ``best_so_far`` (T,) the best feasible
         quality seen, ``time`` (T,) seconds since the call began,
         ``learning_rate`` (T,).
-      order: (S,) original seed index of each returned row.
+      order: (S,) original seed index of each returned row (``"adam"``);
+        for ``"bundle"`` the row's index in the candidate list (finished
+        runs in restart order, then the seeds' last runs).
       wall_time: seconds for the whole call (compilation included).
+      distinct: (S,) bool, the row is more than ``info["distinct_tol"]`` from
+        every better row (:func:`distinct_grasps`); all True for
+        ``"bundle"``, whose rows are distinct by construction.
+      initial_normals: (S, m, 3) the normals used at ``initial_points``
+        (at a crease they turn with the anchor, so they are not a function
+        of the point alone).
+      info: dict: ``method``, ``distinct_tol`` (absolute),
+        ``evaluations`` (grasp evaluations, screening included),
+        ``gradient_evaluations``, ``runs`` (ascents started), ``candidates``
+        (grasps the result was chosen from), ``ascent_model``, ``steps_run``.
+
+    With ``"bundle"`` the rows number at most ``num_results`` (fewer when
+    fewer distinct grasps were found); with ``"adam"`` one per seed.
     """
 
     points: jax.Array
@@ -122,6 +139,9 @@ class PlanResult(NamedTuple):
     history: dict
     order: np.ndarray
     wall_time: float
+    distinct: Optional[np.ndarray] = None
+    info: Optional[dict] = None
+    initial_normals: Optional[jax.Array] = None
 
 
 class Penalties(NamedTuple):
@@ -406,18 +426,45 @@ def tree_where(cond, a, b):
 # ---------------------------------------------------------------------------
 
 def plan_contacts(mesh, n_contacts: int, model: GraspModel, *, num_seeds: int = 256,
-                  steps: int = 200, key=None, learning_rate: float = LEARNING_RATE,
+                  steps: int = 200, key=None, method: str = "bundle",
+                  num_results: Optional[int] = None,
+                  learning_rate: float = LEARNING_RATE,
                   schedule: Union[str, Callable, None] = "cosine",
                   optimizer: Optional[optax.GradientTransformation] = None,
                   min_separation: float = MIN_SEPARATION_REL, separation_weight: float = 1.0,
                   forbidden_spheres=None, forbidden_boxes=None, forbidden_faces=None,
-                  forbidden_weight: float = 10.0, offset: float = OFFSET_REL,
-                  restarts: int = RESTARTS, init_points=None,
+                  forbidden_weight: float = 10.0, offset: Optional[float] = None,
+                  restarts: Optional[int] = None, init_points=None,
                   config: Optional[Config] = None, time_budget: Optional[float] = None,
                   crease_angle: float = defaults.CREASE_ANGLE_DEG,
+                  ascent_model: Union[str, GraspModel, None] = "auto",
+                  screen: int = defaults.PLAN_SCREEN,
+                  elite_fraction: float = defaults.PLAN_ELITE_FRACTION,
+                  elite_sigma: float = defaults.PLAN_ELITE_SIGMA_REL,
+                  local_faces: Union[int, "LocalFaces"] = defaults.PLAN_LOCAL_FACES,
                   dtype=None,
                   progress: Optional[Callable[[int, int], None]] = None) -> PlanResult:
     """Plan fingertip contacts that maximise the signed Ferrari-Canny quality.
+
+    Two methods (the objective ``J`` is the same, see the module docstring):
+
+    * ``"bundle"`` (default, :mod:`gqjax.plan.ascent`): a monotone
+      trust-region ascent along the minimum-norm point of a bundle of
+      gradients (the fix for the envelope gradient's zigzag across the kinks
+      of ``Q = min`` over facets), contacts projected onto nearby faces only,
+      stalled seeds restarted from perturbed elites or fresh screened seeds,
+      exact L1 cones ascended on their inscribed 8-edge pyramid.  The result
+      is the best *distinct* grasps of all runs, certified under ``model``.
+    * ``"adam"``: the previous planner (optax Adam on the envelope gradient,
+      cosine schedule, global projection, ``restarts`` evenly spaced
+      re-draws); one result row per seed.
+
+    Units.  Every length parameter is a fraction of the object size (the
+    largest vertex distance from the centre), so an object in mm, cm or m
+    gives the same grasps up to scale once the quality's torque scale is
+    scale-free: ``torque_scale="radius"`` (1 / that size, GraspIt!'s
+    convention, the CLI's default) makes Q dimensionless; a numeric torque
+    scale (e.g. 1.0 in the mesh's units) weighs torques by the unit chosen.
 
     Args:
       mesh: ``trimesh.Trimesh``, a mesh file path, or a
@@ -427,13 +474,15 @@ def plan_contacts(mesh, n_contacts: int, model: GraspModel, *, num_seeds: int = 
         on the mesh (its centre is kept; use ``GraspModel.for_mesh`` for
         torques about the centre of mass).
       num_seeds: grasps optimised in parallel ``S``.
-      steps: optimiser steps.
+      steps: optimiser steps (each one evaluation, value and gradient, per
+        seed).
       key: JAX PRNG key (or int) for the initial area-weighted samples.
-      learning_rate: peak step in object sizes (Adam).
-      schedule: ``"cosine"`` (default), ``"exponential"``, ``"constant"``, or
-        an optax schedule ``step -> lr``.
-      optimizer: an optax GradientTransformation replacing Adam+schedule
-        (it then carries its own learning rate).
+      method: ``"bundle"`` or ``"adam"`` (above).
+      num_results: ``"bundle"``: at most this many distinct grasps are
+        returned (default ``num_seeds``).
+      learning_rate, schedule, optimizer: ``"adam"`` only: peak step in
+        object sizes; ``"cosine"``, ``"exponential"``, ``"constant"`` or an
+        optax schedule; an optax GradientTransformation replacing both.
       min_separation: minimum contact distance as a fraction of the size.
       separation_weight: weight of the separation penalty.
       forbidden_spheres: (K, 4) ``[cx, cy, cz, r]`` zones (soft penalty).
@@ -443,32 +492,53 @@ def plan_contacts(mesh, n_contacts: int, model: GraspModel, *, num_seeds: int = 
         zones marked on the mesh.
       forbidden_weight: weight of the zone penalty.
       offset: distance (fraction of the size) outside the surface at which
-        the contacts' free points are held.
-      restarts: how many times (evenly spaced) stalled seeds -- not force
-        closure, or below ``RESTART_REL`` of the best -- are restarted from
-        fresh random contacts (0: never).
+        the contacts' anchor points are held (default
+        ``defaults.PLAN_OFFSET_REL`` for ``"bundle"``, ``OFFSET_REL`` for
+        ``"adam"``).
+      restarts: ``"bundle"``: 0 never restarts a seed, anything else (the
+        default) restarts stalled seeds whenever they stall; ``"adam"``: how
+        many evenly spaced times stalled seeds are re-drawn (default 2).
       init_points: optional (S, m, 3) starting points (projected first).
-      config: engine :class:`gqjax.Config` used for every evaluation.
-      time_budget: stop early after this many seconds (checked per step).
-      progress: optional ``progress(done, total)`` after each optimiser step
-        (the CLI's progress bar).
+      config: engine :class:`gqjax.Config` used for every evaluation and for
+        the certification.
+      time_budget: stop the ascent after this many seconds (checked per
+        step; the final certification comes on top).
       crease_angle: normal smoothing crease (degrees), see
         :mod:`gqjax.surface`.
+      ascent_model: ``"bundle"``: the model ascended, ``"auto"`` (exact L1
+        cones ascend on their inscribed ``defaults.PLAN_SURROGATE_EDGES``-edge
+        pyramid, every other model on itself), ``None`` (the model itself) or
+        a :class:`gqjax.GraspModel`.  Returned qualities are always the
+        engine's certified values under ``model``.
+      screen: ``"bundle"``: fresh seeds are the best of this many random
+        grasps each (0 or 1: plain random seeds).
+      elite_fraction: ``"bundle"``: fraction of restarts from perturbed elites.
+      elite_sigma: ``"bundle"``: their tangent perturbation, fraction of the size.
+      local_faces: ``"bundle"``: faces searched per contact (see
+        :mod:`gqjax.plan.local_surface`), or prebuilt
+        :class:`gqjax.plan.local_surface.LocalFaces`.
       dtype: float dtype (default JAX's default float).
+      progress: optional ``progress(done, total)`` after each optimiser step
+        (the CLI's progress bar).
     Returns:
       :class:`PlanResult`, best first.
     Raises:
       ValueError: bad sizes, zones, model or mesh.
     """
     t0 = time.perf_counter()
+    if method not in ("bundle", "adam"):
+        raise ValueError(f"method must be 'bundle' or 'adam', got {method!r}")
     if int(n_contacts) < 1:
         raise ValueError(f"n_contacts must be >= 1, got {n_contacts}")
     if int(num_seeds) < 1:
         raise ValueError(f"num_seeds must be >= 1, got {num_seeds}")
     if int(steps) < 0:
         raise ValueError(f"steps must be >= 0, got {steps}")
+    if num_results is not None and int(num_results) < 1:
+        raise ValueError(f"num_results must be >= 1, got {num_results}")
     m, S = int(n_contacts), int(num_seeds)
-    lr_fn = make_schedule(learning_rate, steps, schedule)
+    if method == "adam":
+        lr_fn = make_schedule(learning_rate, steps, schedule)
     prepared = surface_lib.as_prepared(mesh, crease_angle=crease_angle,
                                        forbidden_faces=forbidden_faces, dtype=dtype)
     if forbidden_faces is not None and isinstance(mesh, surface_lib.PreparedMesh):
@@ -476,20 +546,35 @@ def plan_contacts(mesh, n_contacts: int, model: GraspModel, *, num_seeds: int = 
     model = resolve_model(model, prepared)
     surf = prepared.surface
     dt = prepared.dtype
+    if offset is None:
+        offset = defaults.PLAN_OFFSET_REL if method == "bundle" else OFFSET_REL
     spheres, boxes = _check_zones(forbidden_spheres, forbidden_boxes, dt)
     pen = Penalties(offset=jnp.asarray(float(offset) * prepared.size, dt),
                     min_separation=jnp.asarray(float(min_separation) * prepared.size, dt),
                     separation_weight=jnp.asarray(separation_weight, dt), spheres=spheres,
                     boxes=boxes, forbidden_weight=jnp.asarray(forbidden_weight, dt),
                     size=surf.size)
+    if init_points is not None and np.shape(init_points) != (S, m, 3):
+        raise ValueError(f"init_points must have shape ({S}, {m}, 3), got "
+                         f"{np.shape(init_points)}")
+    if method == "bundle":
+        from gqjax.plan import ascent
+
+        return ascent.plan(prepared, m, model, pen, num_seeds=S, steps=int(steps), key=key,
+                           config=config, time_budget=time_budget,
+                           restarts=True if restarts is None else bool(restarts),
+                           num_results=S if num_results is None else int(num_results),
+                           ascent_model=ascent_model, screen=screen,
+                           elite_fraction=elite_fraction, elite_sigma=elite_sigma,
+                           local_faces=local_faces, offset=float(offset) * prepared.size,
+                           progress=progress, init_points=init_points, t0=t0)
+    restarts = RESTARTS if restarts is None else int(restarts)
 
     if init_points is None:
         pts, _ = prepared.sample(S * m, seed=seed_from_key(key))
         x0 = pts.reshape(S, m, 3)
     else:
         x0 = np.asarray(init_points, np.float64)
-        if x0.shape != (S, m, 3):
-            raise ValueError(f"init_points must have shape ({S}, {m}, 3), got {x0.shape}")
     x0 = surface_lib.project_points(surf, jnp.asarray(x0, dt)).point
     z = (_offset_jit(*commit((surf, x0, pen.offset))) - surf.center) / surf.size
 
@@ -510,6 +595,7 @@ def plan_contacts(mesh, n_contacts: int, model: GraspModel, *, num_seeds: int = 
         if best is None:
             best = cur
             init_q = q.value
+            init_n = n
         else:
             # Feasible iterates beat infeasible ones; then the objective.
             better = (feas & ~best[5]) | ((feas == best[5]) & (J > best[0]))
@@ -544,11 +630,19 @@ def plan_contacts(mesh, n_contacts: int, model: GraspModel, *, num_seeds: int = 
                                                     axis=1)),
     }
     faces = jnp.asarray(prepared.face_index)[f]
-    return PlanResult(points=p[oj], normals=n[oj], quality=tree_take(q, oj), objective=J[oj],
+    tol = DISTINCT_TOL_REL * prepared.size
+    pts = p[oj]
+    distinct = np.zeros(S, bool)
+    distinct[distinct_grasps(np.asarray(pts), tol)] = True
+    info = {"method": "adam", "distinct_tol": tol, "evaluations": S * len(hist_t),
+            "gradient_evaluations": S * len(hist_t), "runs": S * (1 + len(reseed_at)),
+            "candidates": S, "ascent_model": model, "steps_run": len(hist_t)}
+    return PlanResult(points=pts, normals=n[oj], quality=tree_take(q, oj), objective=J[oj],
                       feasible=feas[oj], faces=faces[oj], anchors=anchors[oj],
                       initial_points=x0[oj],
                       initial_quality=init_q[oj], history=hist, order=order,
-                      wall_time=time.perf_counter() - t0)
+                      wall_time=time.perf_counter() - t0, distinct=distinct, info=info,
+                      initial_normals=init_n[oj])
 
 
 # ---------------------------------------------------------------------------
