@@ -727,7 +727,7 @@ def _write_plan_report(res, model, pc, mesh, mesh_name, out: Path, top: int) -> 
                          title=f"{mesh_name} #{i}  Q = {value[i]:.4g}")
             names.append(f"grasp_{i}.png")
         valid = ~outcome_masks(q.status)[INVALID] & np.isfinite(value)
-        summary = {"mesh": mesh_name, "seeds": S,
+        summary = {"mesh": mesh_name, "seeds": int(pc["num_seeds"]), "grasps": S,
                    "force_closure": int(np.asarray(q.force_closure).sum()),
                    "best_q": float(value[valid].max()) if valid.any() else None,
                    "median_q": float(np.median(value[valid])) if valid.any() else None,
@@ -748,10 +748,16 @@ def _print_plan(res, mesh_name, top: int):
     for i in range(min(top, len(value))):
         rows.append((i, float(value[i]), float(q.upper[i]), bool(q.force_closure[i]),
                      int(q.iterations[i]), status_names(int(q.status[i]))))
-    print(f"best grasps on {mesh_name} ({len(value)} seeds, {res.wall_time:.1f} s incl. "
-          "compilation):")
+    info = getattr(res, "info", None) or {}
+    if info.get("method") == "bundle":
+        what = (f"{len(value)} distinct grasps of {info['runs']} ascents, "
+                f"{info['evaluations']} evaluations")
+        every = f"all {len(value)} grasps"
+    else:
+        what, every = f"{len(value)} seeds", f"all {len(value)} seeds"
+    print(f"best grasps on {mesh_name} ({what}, {res.wall_time:.1f} s incl. compilation):")
     print_table(rows, ["rank", "Q (certified)", "upper", "force closure", "iters", "status"])
-    print(f"all {len(value)} seeds:")
+    print(f"{every}:")
     print_outcomes(q.status)
 
 
