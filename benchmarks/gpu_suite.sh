@@ -117,10 +117,11 @@ case "$STAGE" in
         --name engine_gpu_big
     ;;
   g)  # stage G cut to about 6 minutes (little device time left)
-    run gpu_tests 120 python3 -m pytest -q -x -m gpu -p no:cacheprovider "$R/tests/test_engine_gpu.py"
-    run engine_gpu 170 python3 "$R/benchmarks/bench_engine_gpu.py" --only l1_m4_k8 exact_l1_m4 \
-        exact_linf_m5 --sources box mesh --repeats 2 --qhull 8 --cpu-batch 4096 --big 0 --name engine_gpu
-    run engine_gpu_big 50 python3 "$R/benchmarks/bench_engine_gpu.py" --only none --big 10000000 \
+    run gpu_tests 100 python3 -m pytest -q -x -m gpu -p no:cacheprovider "$R/tests/test_engine_gpu.py"
+    run engine_gpu 130 python3 "$R/benchmarks/bench_engine_gpu.py" --only l1_m4_k8 exact_l1_m4 \
+        exact_linf_m5 --sources box mesh --repeats 2 --qhull 8 --pool 8 --cpu-batch 4096 --big 0 \
+        --name engine_gpu
+    run engine_gpu_big 40 python3 "$R/benchmarks/bench_engine_gpu.py" --only none --big 10000000 \
         --name engine_gpu_big
     ;;
   H)  # issue 20: every workload, both sources, CPU baselines, the 10^7 batch
