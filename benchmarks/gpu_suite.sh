@@ -35,8 +35,8 @@ if python3 -m pip install --no-build-isolation --no-deps -q "$R" > "$OUT/pip.log
 else
   echo "pip build failed; building the extension with cmake into the source tree"
   tail -3 "$OUT/pip.log"
-  { cmake -S "$R" -B /tmp/gqjax_build -G Ninja -DPython_EXECUTABLE="$(command -v python3)" \
-      && cmake --build /tmp/gqjax_build && cp /tmp/gqjax_build/_reference_ext*.so "$R/gqjax/"; } \
+  { cmake -S "$R" -B /tmp/gqjax_build -G Ninja -DPython_EXECUTABLE="$(command -v python3)" $CMAKE_ARGS \
+      && cmake --build /tmp/gqjax_build && cp /tmp/gqjax_build/_*.so "$R/gqjax/"; } \
       > "$OUT/cmake.log" 2>&1 && echo "extension built in tree" || tail -5 "$OUT/cmake.log"
   export PYTHONPATH="$R${PYTHONPATH:+:$PYTHONPATH}"
 fi
