@@ -46,6 +46,8 @@ if [ -d "$R/.gl/meshes" ] && [ ! -d "$R/../shared/meshes" ]; then
 fi
 cd /tmp
 export PYTHONUNBUFFERED=1
+python3 -c "import jax; from gqjax.engine import ffi, cuda_build; print('devices', jax.devices(), \
+'| cuda handler', cuda_build.installed_library(), ffi.available())" 2>&1 | tail -2
 run() {  # name timeout command...
   local name="$1" t="$2"; shift 2
   local t0=$(date +%s)
