@@ -1,36 +1,45 @@
-"""MJX physics validation: throughput, where the time goes, and metric-vs-simulation.
+"""MJX physics validation (issue 24): metric vs simulation, and validations/s.
 
-Three parts (see benchmarks/README_validate.md):
+1. **Metric vs simulation.** On each object -- a 10 x 6 x 6 cm box and the
+   five shared meshes of ../shared/meshes (bottle, can, cereal, lemon,
+   milk) when present -- three grasp sets are simulated with
+   ``gqjax.validate.simulate`` (protocol in its module doc; balanced squeeze
+   unless ``--squeeze-mode equal``):
 
-1. **Metric vs simulation.** On each object (a 10 x 6 x 6 cm trimesh box; in
-   full mode also the cereal and milk meshes of ../shared/meshes when
-   present), ``--grasps`` random 3-contact grasps (uniform surface points,
-   inward face normals) and, unless ``--no-plan``, the planner's grasps
-   (``gqjax.plan.plan_contacts``) are simulated with
-   ``gqjax.validate.simulate`` (fingertip spheres, six +-axis disturbances
-   of 1 g). Each grasp also gets Q1 (8-edge pyramids, L1), the exact-cone Q,
-   Q_OWS (``gqjax.ows_quality``) and the robust Q (``gqjax.robust``,
-   expected value); a metric whose module is missing or fails is recorded as
-   absent. Reported: success rate per metric-quantile bin, and the Spearman
-   rank correlation (scipy.stats.spearmanr) of each metric with success and
-   with the negative worst displacement.
-2. **Throughput.** ``simulate`` end to end (model build + transfer + MJX) on
-   ``--throughput`` grasps, after a warm-up call of the same shape;
-   validations/s = grasps / median wall time. Target: >= 500/s on one H100.
-3. **Breakdown.** Per environment-step time of the vmapped MJX pieces on the
-   same model: full ``mjx.step``; ``mjx.step`` with contacts disabled
-   (smooth dynamics only); ``mjx.collision`` alone; so collision and the
-   constraint solver (contact step - no-contact step - collision) are
-   separated.
+   * ``random``: ``--grasps`` uniform surface samples of ``--contacts``
+     contacts, inward face normals (fingertip spheres);
+   * ``planned``: the contact planner's seeds (``gqjax.plan.plan_contacts``,
+     all ``--plan-seeds`` of them, best first; fingertip spheres);
+   * ``hand``: the 3-finger hand planner's seeds (``gqjax.plan.plan_hand``
+     with ``gqjax.hands.three_finger()``, all ``--hand-seeds``), simulated
+     in hand mode (``simulate(..., hand=...)``).
+
+   Each grasp also gets Q1 (8-edge pyramids, L1), the exact-cone Q and
+   Q_OWS (``gqjax.object_wrench_space.ows_quality``). Reported per object
+   and set and pooled per set: success rate by metric decile, Spearman of
+   each metric with success and with minus the worst displacement, success
+   of force-closure grasps (Q1 > 0) in the top Q1 decile, success of
+   non-force-closure grasps, the balanced fraction, and the equal squeeze's
+   success on the same grasps with ``--compare-equal``. Nothing here is
+   tuned: the simulator is not fitted to the metric.
+2. **Throughput.** ``simulate`` end to end (model build, squeeze LP,
+   transfer, MJX) on ``--throughput`` random box grasps in chunks of
+   ``--batch``, warm (after one call of the same shapes): validations/s =
+   grasps / median wall time. Target: >= 500/s on one H100.
+3. **Breakdown** (``--breakdown-batch``): per env-step time of vmapped
+   ``mjx.step``, ``mjx.step`` without contacts, ``mjx.collision`` alone and
+   ``mjx.forward``, from a squeezed state.
 
 Usage:
-  python benchmarks/bench_validate.py --quick     # CPU, small
-  python benchmarks/bench_validate.py             # full (GPU)
+  python benchmarks/bench_validate.py --quick                  # CPU smoke run (box)
+  python benchmarks/bench_validate.py --batch 4096 --backend mjx --throughput 16384
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
 import sys
 import time
 import warnings
@@ -44,20 +53,25 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-FRICTION = 0.5
-METRICS = ("q1", "exact", "ows", "robust")
+SHARED_MESHES = ("bottle", "can", "cereal", "lemon", "milk")
+METRICS = ("q1", "exact", "ows")
+SETS = ("random", "planned", "hand")
 
 
-def objects(full: bool):
+def load_objects(names):
     import trimesh
 
-    objs = {"box": trimesh.creation.box(extents=(0.1, 0.06, 0.06))}
-    if full:
-        for name in ("cereal",):
-            path = SHARED / "meshes" / f"{name}.stl"
-            if path.exists():
-                objs[name] = trimesh.load(path, force="mesh")
-    return objs
+    objs, missing = {}, []
+    for name in names:
+        if name == "box":
+            objs[name] = trimesh.creation.box(extents=(0.1, 0.06, 0.06))
+            continue
+        path = SHARED / "meshes" / f"{name}.stl"
+        if path.exists():
+            objs[name] = trimesh.load(path, force="mesh")
+        else:
+            missing.append(name)
+    return objs, missing
 
 
 def random_grasps(mesh, n, m, rng):
@@ -69,91 +83,131 @@ def random_grasps(mesh, n, m, rng):
     return np.asarray(pts).reshape(n, m, 3), normals.reshape(n, m, 3)
 
 
-def planned_grasps(mesh, m, seeds, steps):
+def grasp_model(mesh, friction, cone):
     import gqjax
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # non-watertight centre-of-mass warning, once per mesh
+        return gqjax.GraspModel.for_mesh(mesh, friction=friction, cone=cone, norm="l1")
+
+
+def planned_contacts(mesh, m, seeds, steps, friction):
     from gqjax.plan import plan_contacts
 
-    model = gqjax.GraspModel.for_mesh(mesh, friction=FRICTION, cone=8, norm="l1")
-    res = plan_contacts(mesh, m, model, num_seeds=seeds, steps=steps, key=0)
+    res = plan_contacts(mesh, m, grasp_model(mesh, friction, 8), num_seeds=seeds, steps=steps,
+                        key=0)
     return np.asarray(res.points), np.asarray(res.normals)
 
 
-def metrics(mesh, points, normals, robust_samples, wanted=METRICS):
-    """Per-grasp metric values (dict name -> (N,) array, or None if unavailable)."""
-    import jax
+def planned_hand(mesh, seeds, steps, friction):
+    from gqjax.hands import three_finger
+    from gqjax.plan import plan_hand
+
+    hand = three_finger()
+    res = plan_hand(mesh, hand, grasp_model(mesh, friction, 8), num_seeds=seeds, steps=steps,
+                    key=0)
+    return hand, res
+
+
+def metrics(mesh, points, normals, friction, wanted):
+    """Per-grasp metric values (name -> (N,) array or None) and errors/timings."""
     import gqjax
 
-    out, errors = {}, {}
-    l1 = gqjax.GraspModel.for_mesh(mesh, friction=FRICTION, cone=8, norm="l1")
-    exact = gqjax.GraspModel.for_mesh(mesh, friction=FRICTION, cone="exact", norm="l1")
+    out, notes = {}, {}
+    l1 = grasp_model(mesh, friction, 8)
+    exact = grasp_model(mesh, friction, "exact")
 
     def attempt(name, fn):
         if name not in wanted:
             out[name] = None
-            errors[name] = "not requested"
             return
         t0 = time.perf_counter()
         try:
             out[name] = np.asarray(fn(), dtype=np.float64)
-        except Exception as e:  # a missing/unfinished metric is recorded, not fatal
+        except Exception as e:  # a failing metric is recorded, not fatal
             out[name] = None
-            errors[name] = f"{type(e).__name__}: {e}"[:300]
-        errors[name + "_time_s"] = time.perf_counter() - t0
+            notes[name + "_error"] = f"{type(e).__name__}: {e}"[:300]
+        notes[name + "_s"] = time.perf_counter() - t0
 
     attempt("q1", lambda: gqjax.ferrari_canny(points, normals, l1).value)
     attempt("exact", lambda: gqjax.ferrari_canny(points, normals, exact).value)
 
     def ows():
         from gqjax.object_wrench_space import object_wrench_space, ows_quality
-        verts = object_wrench_space(mesh, FRICTION, center=np.asarray(l1.center),
+        verts = object_wrench_space(mesh, friction, center=np.asarray(l1.center),
                                     torque_scale=float(l1.torque_scale))
         return ows_quality(points, normals, l1, verts).value
 
     attempt("ows", ows)
+    return out, notes
 
-    def robust():
-        from gqjax.robust import robust_quality
-        return robust_quality(points, normals, l1, jax.random.PRNGKey(0),
-                              num_samples=robust_samples).expected
 
-    attempt("robust", robust)
-    return out, errors
+def spearman(a, b):
+    from scipy.stats import spearmanr
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # constant input -> nan, written as null
+        r = spearmanr(a, b).statistic
+    return None if not np.isfinite(r) else float(r)
+
+
+def deciles(v, success, bins=10):
+    """Success rate per quantile bin of v (ties kept in one bin)."""
+    edges = np.quantile(v, np.linspace(0, 1, bins + 1))
+    idx = np.clip(np.searchsorted(edges, v, side="right") - 1, 0, bins - 1)
+    return [dict(lo=float(edges[b]), hi=float(edges[b + 1]), count=int(np.sum(idx == b)),
+                 success_rate=float(np.mean(success[idx == b])) if np.any(idx == b) else None)
+            for b in range(bins)]
 
 
 def compare(values, success, worst):
-    """Spearman and binned success rate of each metric."""
-    from scipy.stats import spearmanr
-
+    """Per metric: Spearman with success and -worst displacement, deciles."""
     rep = {}
     for name, v in values.items():
         if v is None:
-            rep[name] = None
             continue
         finite = np.isfinite(v)
         v = np.where(finite, v, np.min(v[finite]) - 1.0 if finite.any() else -1.0)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # constant inputs -> nan, recorded as such
-            rho_s = spearmanr(v, success.astype(float)).statistic
-            rho_d = spearmanr(v, -worst).statistic
-        edges = np.quantile(v, np.linspace(0, 1, 6))
-        idx = np.clip(np.searchsorted(edges, v, side="right") - 1, 0, 4)
-        bins = [dict(lo=float(edges[b]), hi=float(edges[b + 1]), count=int(np.sum(idx == b)),
-                     success_rate=float(np.mean(success[idx == b])) if np.any(idx == b) else None)
-                for b in range(5)]
-        fc = v > 0
-        # NaN (a constant outcome, e.g. no grasp held) is written as null.
-        rho_s = None if not np.isfinite(rho_s) else float(rho_s)
-        rho_d = None if not np.isfinite(rho_d) else float(rho_d)
-        rep[name] = dict(spearman_success=rho_s, spearman_neg_displacement=rho_d,
-                         bins=bins,
-                         success_rate_fc=float(np.mean(success[fc])) if fc.any() else None,
-                         success_rate_not_fc=float(np.mean(success[~fc])) if (~fc).any() else None,
-                         fraction_fc=float(np.mean(fc)))
+        rep[name] = dict(spearman_success=spearman(v, success.astype(float)),
+                         spearman_neg_displacement=spearman(v, -worst),
+                         deciles=deciles(v, success))
     return rep
 
 
-def breakdown(mesh, m, batch, steps):
-    """Per env-step seconds of mjx.step, step without contacts, collision alone."""
+def targets(q1, success):
+    """The issue's two rate targets, from Q1 (force closure = Q1 > 0)."""
+    fc = q1 > 0
+    top = q1 >= np.quantile(q1, 0.9)
+    top_fc = top & fc
+    return dict(
+        fraction_fc=float(np.mean(fc)),
+        success_fc=float(np.mean(success[fc])) if fc.any() else None,
+        success_not_fc=float(np.mean(success[~fc])) if (~fc).any() else None,
+        top_decile_fc_grasps=int(top_fc.sum()),
+        success_top_decile_fc=float(np.mean(success[top_fc])) if top_fc.any() else None,
+        target_top_decile_fc=0.8, target_not_fc=0.05)
+
+
+def summarize(per_grasp):
+    """Report of one grasp set from its per-grasp arrays."""
+    s = per_grasp["success"]
+    worst = per_grasp["worst_displacement"]
+    vals = {k: per_grasp.get(k) for k in METRICS}
+    rep = dict(grasps=int(len(s)), success_rate=float(np.mean(s)),
+               squeeze_failures=float(np.mean(per_grasp["squeeze_failed"])),
+               balanced=float(np.mean(per_grasp["balanced"])),
+               metrics=compare(vals, s, worst))
+    if vals["q1"] is not None:
+        rep.update(targets(vals["q1"], s))
+    if "equal_success" in per_grasp:
+        rep["equal_squeeze_success_rate"] = float(np.mean(per_grasp["equal_success"]))
+        if vals["q1"] is not None:
+            rep["equal_squeeze"] = targets(vals["q1"], per_grasp["equal_success"])
+    return rep
+
+
+def breakdown(mesh, m, batch, steps, friction):
+    """Per env-step seconds of mjx.step, step without contacts, collision, forward."""
     import jax
     import jax.numpy as jnp
     from mujoco import mjx
@@ -162,14 +216,13 @@ def breakdown(mesh, m, batch, steps):
 
     rng = np.random.default_rng(1)
     pts, nrm = random_grasps(mesh, batch, m, rng)
-    mj_model, st = validate.build_model(mesh, m, friction=FRICTION)
-    qpos, ctrl = validate._initial_state(pts, nrm, np.ones((batch, m), bool), st, rng, 0.0)
+    mj_model, st = validate.build_model(mesh, m, friction=friction)
+    state = validate._initial_state(pts, nrm, np.ones((batch, m), bool), st, rng, 0.0)
     mx = mjx.put_model(mj_model)
     d0 = mjx.make_data(mx)
     dt = d0.qpos.dtype
-    # Start from a squeezed state so contacts are active while timing.
-    ds = jax.vmap(lambda q, c: d0.replace(qpos=q, ctrl=c))(jnp.asarray(qpos, dt),
-                                                          jnp.asarray(ctrl, dt))
+    ds = jax.vmap(lambda q, c: d0.replace(qpos=q, ctrl=c))(jnp.asarray(state["qpos"], dt),
+                                                          jnp.asarray(state["ctrl"], dt))
     mx_nc = mx.replace(opt=mx.opt.replace(
         disableflags=mx.opt.disableflags | mjx.DisableBit.CONTACT))
 
@@ -185,35 +238,37 @@ def breakdown(mesh, m, batch, steps):
                      ("collision", scan(lambda d: mjx.collision(mx, d))),
                      ("forward", scan(lambda d: mjx.forward(mx, d)))):
         t = common.time_call(lambda: fn(squeezed).qpos, repeats=3)
-        out[name] = dict(per_env_step_s=t["median_s"] / (batch * steps), compile_s=t["compile_s"],
-                         batch_s=t["median_s"])
+        out[name] = dict(per_env_step_s=t["median_s"] / (batch * steps),
+                         compile_s=t["compile_s"], batch_s=t["median_s"])
     s, nc, col = (out[k]["per_env_step_s"] for k in ("step", "step_no_contact", "collision"))
     out["split"] = dict(collision=col / s, constraint_solver=max(s - nc - col, 0.0) / s,
                         smooth_dynamics=nc / s)
-    out["params"] = dict(batch=batch, steps=steps, contacts=m, ncon=int(mx.nconmax)
-                         if hasattr(mx, "nconmax") else None)
+    out["params"] = dict(batch=batch, steps=steps, contacts=m)
     return out
 
 
-def plot(report, path):
+def plot(pooled, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    sets = [(o, s) for o in report for s in report[o] if s != "settings"]
-    fig, axes = plt.subplots(1, len(sets), figsize=(4.2 * len(sets), 3.6), squeeze=False)
-    for ax, (obj, gset) in zip(axes[0], sets):
-        rep = report[obj][gset]["metrics"]
+    sets = [s for s in SETS if s in pooled]
+    if not sets:
+        return
+    fig, axes = plt.subplots(1, len(sets), figsize=(4.4 * len(sets), 3.6), squeeze=False)
+    for ax, gset in zip(axes[0], sets):
+        rep = pooled[gset]
         for name in METRICS:
-            r = rep.get(name)
+            r = rep["metrics"].get(name)
             if not r:
                 continue
-            x = np.arange(5)
-            y = [b["success_rate"] if b["success_rate"] is not None else np.nan for b in r["bins"]]
+            y = [b["success_rate"] if b["success_rate"] is not None else np.nan
+                 for b in r["deciles"]]
             rho = r["spearman_success"]
-            ax.plot(x, y, marker="o", label=f"{name} (rho={'n/a' if rho is None else f'{rho:.2f}'})")
-        ax.set_title(f"{obj} / {gset} (sim success {report[obj][gset]['success_rate']:.2f})")
-        ax.set_xlabel("metric quintile (low -> high)")
+            ax.plot(np.arange(1, 11), y, marker="o",
+                    label=f"{name} (rho={'n/a' if rho is None else f'{rho:.2f}'})")
+        ax.set_title(f"{gset}: N={rep['grasps']}, success {rep['success_rate']:.2f}")
+        ax.set_xlabel("metric decile (low -> high)")
         ax.set_ylabel("simulated success rate")
         ax.set_ylim(-0.05, 1.05)
         ax.legend(fontsize=7)
@@ -224,164 +279,214 @@ def plot(report, path):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="small CPU run")
-    ap.add_argument("--grasps", type=int, default=None, help="random grasps per object (768; quick 32)")
+    ap.add_argument("--quick", action="store_true", help="small CPU run: the box only")
+    ap.add_argument("--objects", default=None,
+                    help="comma list of box," + ",".join(SHARED_MESHES) + " (all; quick: box)")
+    ap.add_argument("--sets", default=None,
+                    help="comma list of random,planned,hand (all; quick: random,planned)")
+    ap.add_argument("--grasps", type=int, default=None, help="random grasps per object "
+                    "(512; quick 64)")
     ap.add_argument("--contacts", type=int, default=4)
-    ap.add_argument("--metrics", default=None,
-                    help="comma list of q1,exact,ows,robust (all; quick: q1)")
-    ap.add_argument("--plan", action="store_true", help="plan grasps in quick mode too")
-    ap.add_argument("--plan-objects", default="box",
-                    help="comma list of objects that get planned grasps (box: the planner "
-                         "compiles per mesh, so one object keeps the full run in budget)")
-    ap.add_argument("--plan-seeds", type=int, default=None, help="planner seeds (256; quick 16)")
-    ap.add_argument("--plan-steps", type=int, default=None, help="planner steps (100; quick 10)")
-    ap.add_argument("--no-plan", action="store_true", help="skip planned grasps")
-    ap.add_argument("--robust-samples", type=int, default=None, help="(16; quick 4)")
+    ap.add_argument("--friction", type=float, default=0.5)
+    ap.add_argument("--metrics", default=None, help="comma list of q1,exact,ows (all; quick q1)")
+    ap.add_argument("--plan-seeds", type=int, default=None, help="contact planner seeds "
+                    "(256; quick 32)")
+    ap.add_argument("--plan-steps", type=int, default=None, help="(50; quick 20)")
+    ap.add_argument("--hand-seeds", type=int, default=None, help="hand planner seeds "
+                    "(128; quick 16)")
+    ap.add_argument("--hand-steps", type=int, default=None, help="(50; quick 20)")
+    ap.add_argument("--squeeze-mode", default="balanced", choices=("balanced", "equal"))
+    ap.add_argument("--compare-equal", action="store_true",
+                    help="also simulate the equal squeeze on the same grasps")
+    ap.add_argument("--backend", default="mjx", choices=("mjx",),
+                    help="simulator (MuJoCo MJX on JAX's default device)")
+    ap.add_argument("--batch", type=int, default=None,
+                    help="grasps per device chunk (simulate's batch_size; default the "
+                         "library's: 4096 on an accelerator, 256 on CPU)")
     ap.add_argument("--throughput", type=int, default=None,
-                    help="extra batch size timed beside the box batch (4096; quick 0)")
-    ap.add_argument("--breakdown-batch", type=int, default=None, help="(4096; quick 0 = skip)")
+                    help="random box grasps timed for validations/s (8192; quick 0 = the "
+                         "box's random set is timed instead)")
+    ap.add_argument("--breakdown-batch", type=int, default=None, help="(0 = skip; default 0)")
     ap.add_argument("--breakdown-steps", type=int, default=20)
-    ap.add_argument("--repeats", type=int, default=None, help="(3; quick 1)")
+    ap.add_argument("--repeats", type=int, default=None, help="throughput repeats (3; quick 1)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--budget", type=float, default=140.0,
-                    help="wall seconds; the extra throughput size and the breakdown are "
-                         "skipped when the run is late")
+    ap.add_argument("--budget", type=float, default=500.0,
+                    help="wall seconds: objects, sets and the throughput run are skipped "
+                         "(and recorded as skipped) once the run is late")
+    ap.add_argument("--name", default=None, help="result name (validate; quick validate_quick)")
     args = ap.parse_args()
     q = args.quick
-    n = args.grasps or (32 if q else 768)
-    plan_seeds = args.plan_seeds or (16 if q else 256)
-    plan_steps = args.plan_steps or (10 if q else 50)
-    robust_samples = args.robust_samples or (4 if q else 16)
-    tp = args.throughput if args.throughput is not None else (0 if q else 4096)
-    bd_batch = args.breakdown_batch if args.breakdown_batch is not None else (0 if q else 4096)
-    repeats = args.repeats or (1 if q else 3)
-    m = args.contacts
+    names = (args.objects or ("box" if q else ",".join(("box",) + SHARED_MESHES))).split(",")
+    sets = (args.sets or ("random,planned" if q else ",".join(SETS))).split(",")
     wanted = tuple((args.metrics or ("q1" if q else ",".join(METRICS))).split(","))
-    bad = set(wanted) - set(METRICS)
-    if bad:
-        ap.error(f"unknown metrics {sorted(bad)}")
+    for label, got, allowed in (("sets", sets, SETS), ("metrics", wanted, METRICS),
+                                ("objects", names, ("box",) + SHARED_MESHES)):
+        if set(got) - set(allowed):
+            ap.error(f"unknown {label} {sorted(set(got) - set(allowed))}")
+    n = args.grasps or (64 if q else 512)
+    plan_seeds = args.plan_seeds or (32 if q else 256)
+    plan_steps = args.plan_steps or (20 if q else 50)
+    hand_seeds = args.hand_seeds or (16 if q else 128)
+    hand_steps = args.hand_steps or (20 if q else 50)
+    tp = args.throughput if args.throughput is not None else (0 if q else 8192)
+    repeats = args.repeats or (1 if q else 3)
+    m, mu = args.contacts, args.friction
+    name = args.name or ("validate_quick" if q else "validate")
 
     from gqjax import validate
 
     t_start = time.perf_counter()
     rng = np.random.default_rng(args.seed)
-    report, timings = {}, {}
-    objs = objects(full=not q)
-    budget = args.budget
-    box_run = None
-    for obj, mesh in objs.items():
-        sets = {"random": random_grasps(mesh, n, m, rng)}
-        if not args.no_plan and (not q or args.plan) and obj in args.plan_objects.split(","):
-            try:
-                t0 = time.perf_counter()
-                sets["planned"] = planned_grasps(mesh, m, plan_seeds, plan_steps)
-                timings[f"{obj}/plan_s"] = time.perf_counter() - t0
-            except Exception as e:  # planner being finished elsewhere: record and go on
-                timings[f"{obj}/plan_error"] = f"{type(e).__name__}: {e}"[:300]
-        # One batch per object (random + planned): one compile of the
-        # simulator and of each metric serves both sets.
-        pts = np.concatenate([p for p, _ in sets.values()])
-        nrm = np.concatenate([v for _, v in sets.values()])
-        t0 = time.perf_counter()
-        res = validate.simulate(mesh, (pts, nrm), friction=FRICTION)
-        timings[f"{obj}/simulate_first_s"] = time.perf_counter() - t0
-        if obj == "box":
-            box_run = (pts, nrm)
-        t0 = time.perf_counter()
-        vals, errs = metrics(mesh, pts, nrm, robust_samples, wanted)
-        timings[f"{obj}/metrics_s"] = time.perf_counter() - t0
-        worst = np.max(res.displacement, axis=1)
-        report[obj] = {}
-        lo = 0
-        for gset, (p, _) in sets.items():
-            sl = slice(lo, lo + len(p))
-            lo += len(p)
-            v = {k: (None if x is None else x[sl]) for k, x in vals.items()}
-            report[obj][gset] = dict(
-                grasps=len(p), success_rate=float(np.mean(res.success[sl])),
-                squeeze_failures=float(np.mean(res.squeeze_displacement[sl]
-                                               >= res.settings["max_displacement"])),
-                metrics=compare(v, res.success[sl], worst[sl]), metric_errors=errs,
-                per_grasp=dict(success=res.success[sl], worst_displacement=worst[sl],
-                               worst_rotation=np.max(res.rotation[sl], axis=1),
-                               **{k: x for k, x in v.items() if x is not None}))
-        report[obj]["settings"] = res.settings
+    objs, missing = load_objects(names)
+    report, timings, per_set, skipped = {}, {}, {}, []
+    settings_seen = {}
+    sim_kw = dict(friction=mu, squeeze_mode=args.squeeze_mode, batch_size=args.batch)
 
-    # Throughput on the box, end to end (model build, transfer, MJX), warm:
-    # the box batch above compiled this shape already.
-    box = objs["box"]
-    st = validate.SQUEEZE_STEPS + validate.DISTURB_STEPS
-    throughput = []
-    sizes = [len(box_run[0])] + ([tp] if tp and tp != len(box_run[0]) else [])
-    for size in sizes:
-        if size != len(box_run[0]):
-            if time.perf_counter() - t_start > budget * 0.6:
-                throughput.append(dict(grasps=size, skipped="time budget"))
+    def late(frac):
+        return time.perf_counter() - t_start > args.budget * frac
+
+    for obj, mesh in objs.items():
+        report[obj] = {}
+        for gset in sets:
+            if late(0.7):
+                skipped.append(f"{obj}/{gset}")
                 continue
-            p, v = random_grasps(box, size, m, rng)
-            validate.simulate(box, (p, v), friction=FRICTION)  # compile this shape
-        else:
-            p, v = box_run
+            key = f"{obj}/{gset}"
+            t0 = time.perf_counter()
+            try:
+                if gset == "random":
+                    pts, nrm = random_grasps(mesh, n, m, rng)
+                    grasps, hand = (pts, nrm), None
+                elif gset == "planned":
+                    pts, nrm = planned_contacts(mesh, m, plan_seeds, plan_steps, mu)
+                    grasps, hand = (pts, nrm), None
+                else:
+                    hand, res = planned_hand(mesh, hand_seeds, hand_steps, mu)
+                    pts, nrm = np.asarray(res.points), np.asarray(res.normals)
+                    grasps = res
+            except Exception as e:  # a planner failing on one mesh is recorded, not fatal
+                timings[key + "/error"] = f"{type(e).__name__}: {e}"[:300]
+                continue
+            timings[key + "/inputs_s"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            res_sim = validate.simulate(mesh, grasps, hand=hand, **sim_kw)
+            timings[key + "/simulate_s"] = time.perf_counter() - t0
+            timings[key + "/validations_per_s_incl_compile"] = len(pts) / timings[key + "/simulate_s"]
+            st = res_sim.settings
+            settings_seen[f"{obj}/{'hand' if hand is not None else 'fingertips'}"] = st
+            pg = dict(success=res_sim.success, balanced=res_sim.balanced,
+                      squeeze_failed=(res_sim.squeeze_displacement >= st["max_displacement"])
+                      | (res_sim.squeeze_rotation >= st["max_rotation"]),
+                      worst_displacement=np.max(res_sim.displacement, axis=1),
+                      worst_rotation=np.max(res_sim.rotation, axis=1),
+                      squeeze_margin=res_sim.squeeze_margin)
+            if args.compare_equal:
+                other = "equal" if args.squeeze_mode == "balanced" else "balanced"
+                t0 = time.perf_counter()
+                eq = validate.simulate(mesh, grasps, hand=hand, **dict(sim_kw, squeeze_mode=other))
+                timings[key + f"/simulate_{other}_s"] = time.perf_counter() - t0
+                pg["equal_success"] = eq.success
+            t0 = time.perf_counter()
+            vals, notes = metrics(mesh, pts, nrm, mu, wanted)
+            timings[key + "/metrics_s"] = time.perf_counter() - t0
+            timings.update({f"{key}/{k}": v for k, v in notes.items()})
+            pg.update({k: v for k, v in vals.items() if v is not None})
+            report[obj][gset] = dict(summarize(pg), per_grasp=pg)
+            per_set.setdefault(gset, []).append(pg)
+
+    pooled = {}
+    for gset, rows in per_set.items():
+        keys = set.intersection(*(set(r) for r in rows))
+        pooled[gset] = summarize({k: np.concatenate([r[k] for r in rows]) for k in keys})
+
+    # Throughput: warm simulate() on random box grasps in chunks of --batch.
+    import trimesh
+
+    box = trimesh.creation.box(extents=(0.1, 0.06, 0.06))
+    throughput = None
+    size = tp or n
+    if late(0.8):
+        throughput = dict(grasps=size, skipped="time budget")
+    else:
+        p, v = random_grasps(box, size, m, np.random.default_rng(args.seed + 1))
+        t0 = time.perf_counter()
+        validate.simulate(box, (p, v), **sim_kw)  # compiles this chunk shape
+        first = time.perf_counter() - t0
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            validate.simulate(box, (p, v), friction=FRICTION)
+            r = validate.simulate(box, (p, v), **sim_kw)
             times.append(time.perf_counter() - t0)
         med = float(np.median(times))
-        throughput.append(dict(grasps=size, median_s=med, times_s=times,
-                               validations_per_s=size / med, env_steps_per_s=size * 6 * st / med,
-                               steps_per_validation=6 * st, target_per_s=500,
-                               meets_target=size / med >= 500))
+        st = r.settings
+        steps = st["squeeze_steps"] + st["disturb_steps"]
+        throughput = dict(grasps=size, batch_size=st["batch_size"], first_call_s=first,
+                          median_s=med, times_s=times, validations_per_s=size / med,
+                          env_steps_per_s=size * 6 * steps / med,
+                          steps_per_validation=6 * steps, target_per_s=500,
+                          meets_target=size / med >= 500, squeeze_mode=args.squeeze_mode)
 
     bd = None
-    if bd_batch > 0:
-        if time.perf_counter() - t_start < budget * 0.75:
-            bd = breakdown(box, m, bd_batch, args.breakdown_steps)
-        else:
-            bd = dict(skipped="time budget")
+    if args.breakdown_batch:
+        bd = (dict(skipped="time budget") if late(0.85) else
+              breakdown(box, m, args.breakdown_batch, args.breakdown_steps, mu))
 
     env = common.environment()
-    name = "validate_quick" if q else "validate"
-    payload = dict(benchmark="validate", environment=env,
-                   params=dict(vars(args), grasps=n, plan_seeds=plan_seeds, plan_steps=plan_steps,
-                               robust_samples=robust_samples, throughput=tp, metrics=wanted,
-                               breakdown_batch=bd_batch, repeats=repeats, friction=FRICTION),
-                   report=report, throughput=throughput, breakdown=bd, timings=timings,
+    try:
+        import importlib.metadata as md
+        env["mujoco_mjx"] = md.version("mujoco-mjx")
+    except Exception:
+        env["mujoco_mjx"] = None
+    payload = dict(benchmark="validate", issue=24, environment=env,
+                   params=dict(vars(args), objects=list(objs), missing_objects=missing, sets=sets,
+                               grasps=n, plan_seeds=plan_seeds, plan_steps=plan_steps,
+                               hand_seeds=hand_seeds, hand_steps=hand_steps, throughput=tp,
+                               metrics=wanted, repeats=repeats),
+                   protocol={k: validate.protocol_lines(s) for k, s in settings_seen.items()},
+                   pooled=pooled, report=report, throughput=throughput, breakdown=bd,
+                   timings=timings, skipped=skipped, settings=settings_seen,
                    total_s=time.perf_counter() - t_start)
     path = common.write_result(name, payload)
     png = common.RESULTS / f"{name}.png"
-    plot(report, png)
-    import os
-    if os.environ.get("OUT"):
-        import shutil
+    plot(pooled, png)
+    if os.environ.get("OUT") and png.exists():
         shutil.copy(png, Path(os.environ["OUT"]) / png.name)
+
+    def fmt(x, spec=".2f"):
+        return "n/a" if x is None else format(x, spec)
 
     rows = []
     for obj in report:
         for gset, r in report[obj].items():
-            if gset == "settings":
-                continue
-            for met in METRICS:
-                mr = r["metrics"].get(met)
-                rows.append([obj, gset, r["grasps"], r["success_rate"], met,
-                             "n/a" if not mr or mr["spearman_success"] is None
-                             else mr["spearman_success"],
-                             "n/a" if not mr or mr["spearman_neg_displacement"] is None
-                             else mr["spearman_neg_displacement"]])
-    print(common.table(rows, ["object", "set", "N", "sim success", "metric", "rho(success)",
-                              "rho(-disp)"]))
-    for t in throughput:
-        if "skipped" in t:
-            print(f"\nthroughput at {t['grasps']} grasps skipped ({t['skipped']})")
-            continue
-        print(f"\ndevice {env['device']}: {t['validations_per_s']:.1f} validations/s "
-              f"({t['grasps']} grasps, {t['env_steps_per_s']:.3g} env-steps/s)")
+            mr = r["metrics"]
+            rows.append([obj, gset, r["grasps"], fmt(r["success_rate"]), fmt(r["balanced"]),
+                         fmt(r.get("fraction_fc")), fmt(r.get("success_top_decile_fc")),
+                         fmt(r.get("success_not_fc")),
+                         *(fmt(mr[k]["spearman_success"]) if k in mr else "n/a"
+                           for k in METRICS),
+                         fmt(r.get("equal_squeeze_success_rate"))])
+    for gset, r in pooled.items():
+        mr = r["metrics"]
+        rows.append(["ALL", gset, r["grasps"], fmt(r["success_rate"]), fmt(r["balanced"]),
+                     fmt(r.get("fraction_fc")), fmt(r.get("success_top_decile_fc")),
+                     fmt(r.get("success_not_fc")),
+                     *(fmt(mr[k]["spearman_success"]) if k in mr else "n/a" for k in METRICS),
+                     fmt(r.get("equal_squeeze_success_rate"))])
+    print(common.table(rows, ["object", "set", "N", "success", "balanced", "FC", "top10% FC ok",
+                              "non-FC ok", "rho q1", "rho exact", "rho ows", "equal ok"]))
+    if throughput and "skipped" not in throughput:
+        print(f"\ndevice {env['device']}: {throughput['validations_per_s']:.1f} validations/s "
+              f"({throughput['grasps']} box grasps in chunks of {throughput['batch_size']}, "
+              f"{throughput['env_steps_per_s']:.3g} env-steps/s; first call "
+              f"{throughput['first_call_s']:.1f} s)")
     if bd and "split" in bd:
         print("breakdown per env-step: " + ", ".join(
             f"{k} {bd[k]['per_env_step_s']:.3g} s" for k in ("step", "step_no_contact",
                                                              "collision", "forward"))
               + " | split " + ", ".join(f"{k} {v:.0%}" for k, v in bd["split"].items()))
-    print(f"wrote {path} and {png}; total {payload['total_s']:.1f} s")
+    if skipped:
+        print("skipped (time budget): " + ", ".join(skipped))
+    print(f"wrote {path}; total {payload['total_s']:.1f} s")
 
 
 if __name__ == "__main__":

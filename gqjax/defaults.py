@@ -549,6 +549,13 @@ VALIDATE_SQUEEZE_RATIO = 3.0
 VALIDATE_TIMESTEP = 0.002
 VALIDATE_SQUEEZE_STEPS = 100
 VALIDATE_DISTURB_STEPS = 150
+# The squeeze's set-points move linearly from the start (fingertips touching,
+# planned joints) to their targets over this many steps, then hold: a
+# quasi-static close.  Set-points jumping at step 0 made the stiff fingers
+# hit the object one after the other and knock it (CPU MuJoCo, 32 planned
+# box grasps, contacts 0.3 mm off the surface: 18 held against 22 with the
+# ramp from touching).
+VALIDATE_SQUEEZE_RAMP_STEPS = 50
 # Success thresholds: centre-of-mass displacement as a fraction of the hull's
 # largest extent (10 mm for a 10 cm object) and rotation (10 degrees, in
 # radians), both for the squeeze (from the initial pose) and for each
@@ -558,10 +565,11 @@ VALIDATE_MAX_ROTATION = 0.17453292519943295
 # Fingertip spheres: radius as a fraction of the hull's largest extent;
 # set-point depth (the squeeze's spring travel) as a fraction of the radius,
 # which sets kp = squeeze force / depth; initial clearance from the surface
-# as a fraction of the radius; mass as a fraction of the object's.
+# as a fraction of the radius (0: touching); mass as a fraction of the
+# object's.
 VALIDATE_FINGERTIP_RADIUS_REL = 0.06
 VALIDATE_SQUEEZE_DEPTH_REL = 0.5
-VALIDATE_START_GAP_REL = 0.05
+VALIDATE_START_GAP_REL = 0.0
 VALIDATE_FINGER_MASS_REL = 0.2
 # Hand mode: how far past its planned contact each fingertip is driven, as a
 # fraction of the hull's largest extent (sets the joint gains).
@@ -576,8 +584,13 @@ VALIDATE_SOLREF_TIMESTEPS = 2.0
 VALIDATE_SOLIMP = (0.99, 0.999, 0.0005, 0.5, 2.0)
 VALIDATE_TORSIONAL_FRICTION = 0.005
 VALIDATE_ROLLING_FRICTION = 0.0001
-# MJX constraint-solver iterations (Newton) and line-search iterations.
-VALIDATE_SOLVER_ITERATIONS = 8
+# MJX constraint-solver iterations (Newton; it stops earlier once converged)
+# and line-search iterations.  8 Newton iterations left the parallel jaw's
+# pad-on-box contacts (8 contact points) unconverged in MJX: a -y load slid
+# the box 26 mm and turned it 10 degrees under one XLA CPU codegen and held
+# it under another; with 20 it holds under both (1-2 mm, < 1 degree), as
+# CPU MuJoCo does.
+VALIDATE_SOLVER_ITERATIONS = 20
 VALIDATE_LS_ITERATIONS = 8
 # Object density (kg/m^3) when no mass is given; masked fingertips are parked
 # this many hull extents away.

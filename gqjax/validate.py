@@ -1,57 +1,91 @@
 """Physics validation of grasps in MuJoCo MJX: batched disturbance tests.
 
-A grasp is validated the way DexGraspNet (Wang et al., ICRA 2023) and
-Get a Grip (Lum et al., 2024) validate theirs in Isaac Gym, but in MJX, on
-the same accelerator and in one batch:
+A grasp is validated the way DexGraspNet (Wang et al., ICRA 2023) and Get a
+Grip (Lum et al., 2024) validate theirs in Isaac Gym -- squeeze, then "gravity"
+along six directions -- but in MJX, on the accelerator, in one batch, with a
+squeeze that is in equilibrium for the grasp.
 
-1. The object is a free rigid body whose collision geometry is the **convex
-   hull** of the input mesh (``trimesh.Trimesh.convex_hull``). MuJoCo itself
-   collides meshes through their convex hull, so a non-convex object is
-   simulated as its hull; no convex decomposition is done here (a contact on
-   a concave part of the surface lies inside the hull and is simulated as a
-   slightly deeper initial squeeze).
-2. Each contact ``(p_i, n_i)`` (``n_i`` points INTO the object, gqjax's
-   convention) gets a fingertip sphere of radius ``r`` with three world-axis
-   slide joints and three position actuators. The sphere starts just outside
-   the surface at ``p_i - (r + gap) n_i`` and its set-point is
-   ``p_i - r n_i + depth n_i``: the finger squeezes along the normal with a
-   force of about ``kp * depth = squeeze * m g`` and resists tangential
-   motion with the same stiffness ``kp``.
+The protocol (defaults; every value used is in ``ValidationResult.settings``
+and printed by ``gqjax validate``; the numbers live in :mod:`gqjax.defaults`,
+section "Validation protocol"):
 
-   Hand mode (``hand=``, :func:`build_hand_model`): the contacts are instead
-   the planner's hand (:func:`gqjax.plan.plan_hand`) at its planned
-   ``qpos``, fixed where its MJCF puts it, the object placed at the planned
-   pose relative to the hand, the hand's collision geoms touching it. Each
-   planned joint has a position actuator whose set-point is the planned
-   value closed a little further, by ``tau_j / kp_j`` with ``tau = squeeze * m g * sum_i J_i^T
-   n_i`` (``J_i`` the fingertip Jacobians at the plan): every finger presses
-   on the object with about ``squeeze * m g`` along its contact normal.
-   Limits: see :func:`simulate`.
-3. Phase one (``squeeze_steps``) closes the fingers with no external load.
-   Phase two (``disturb_steps``) is run six times from the squeezed state,
-   each with a constant force ``disturbance * m g`` on the object's centre of
-   mass along one of +x, -x, +y, -y, +z, -z (the peers' "gravity along six
-   directions"; the model's own gravity is off, so the position-controlled
-   fingers carry no load of their own).
-4. A grasp succeeds when the squeeze moved the object's centre of mass
-   less than ``max_displacement`` and turned it less than ``max_rotation``
-   (radians) from its initial pose, and, in every direction, the disturbance
-   moved and turned it less than the same thresholds from the squeezed pose
-   by the end.
+1. **Object.** A free rigid body whose collision geometry is the **convex
+   hull** of the mesh (``trimesh.Trimesh.convex_hull``; MuJoCo collides
+   meshes through their hull anyway, no convex decomposition is done), of
+   mass ``hull volume x 1000 kg/m^3`` unless ``mass=`` is given. The
+   model has no gravity: the disturbance stands for it.
+2. **Fingers.** Fingertip mode: one sphere per contact ``(p_i, n_i)`` (``n_i``
+   points INTO the object), radius 6 % of the hull's largest extent, mass
+   0.2 x the object's, on three world-axis slide joints with position
+   actuators of stiffness ``kp`` and critical damping. It starts touching
+   the surface, at ``p_i - r n_i``. Hand mode: the hand's
+   MJCF at its planned configuration, base fixed (an ideal arm), see
+   :func:`simulate`.
+3. **Squeeze** (``squeeze_mode``):
 
-Everything runs as one jitted function vmapped over :class:`mujoco.mjx.Data`
-(the MJX model is shared; only ``qpos``, ``ctrl`` and ``xfrc_applied``
-differ between grasps). In hand mode the world is the hand's MJCF world, and
-the six disturbance directions are the object frame's axes turned into it.
+   * ``"balanced"`` (default): contact forces ``f_i`` in equilibrium for the
+     grasp, ``sum_i f_i = 0`` and ``sum_i p_i x f_i = 0``, from the grasp's
+     own wrench set: :func:`balanced_squeeze`, a small LP per grasp (batched,
+     JAX, float64): non-negative weights on the 4 edges of each contact's
+     friction cone as MJX simulates it (its pyramid ``n +- mu t1``,
+     ``n +- mu t2`` in the contact frame it builds from the normal), unit
+     total normal force, zero net wrench, maximising the least edge weight
+     (forces well inside their cones, every finger pressing); scaled so the
+     strongest finger presses with ``F = squeeze x m g`` (3 m g). A grasp
+     with no balanced squeeze (no equilibrium in those cones: not force
+     closure, or friction below what the grasp needs) gets the squeeze of
+     least net wrench and is flagged ``balanced = False``; its net wrench
+     pushes the object, as any squeeze of it would.
+   * ``"equal"``: every finger presses with ``F`` along its normal (the
+     protocol before issue 24). A grasp whose normals do not sum to about
+     zero is pushed by its own squeeze until the fingers' springs balance it
+     (or off the object).
 
-Host code (trimesh, MJCF assembly) builds the model; the simulation is traced.
+   Fingertip mode: each finger's set-point is ``f_i / kp`` past its touching
+   position (``p_i - r n_i``), so at contact its spring pushes with ``f_i``;
+   ``kp = F / depth``, depth = half the radius. Hand mode: the joint
+   set-points are the planned ones plus ``tau / kp_j`` with
+   ``tau = sum_i J_i^T f_i`` (``J_i`` the fingertip Jacobians at the plan),
+   the torques that press the tips with the same balanced forces. In both
+   modes the set-points move linearly from the start (fingertips touching
+   the surface; the planned joints) to these over the first 50 steps
+   (0.1 s), a quasi-static close with no impact, and stay there.
+4. **Time line.** ``squeeze_steps`` (100) steps of 2 ms (0.2 s) with no load,
+   then, six times from the squeezed state, ``disturb_steps`` (150) steps
+   (0.3 s) with a constant force of ``disturbance x m g`` (1 m g) on the
+   object's centre of mass along +x, -x, +y, -y, +z, -z (the object frame's
+   axes).
+5. **Success.** The squeeze moved the centre of mass less than
+   ``max_displacement`` (10 % of the hull's largest extent: 10 mm for a
+   10 cm object) and turned the object less than ``max_rotation`` (10
+   degrees) from its initial pose, and in each of the six directions the
+   disturbance moved and turned it less than the same thresholds from the
+   squeezed pose by the end of its 0.3 s.
+6. **Contacts in MuJoCo.** Pyramidal friction cones, ``condim`` 3
+   (frictional point contact; 4 adds torsional friction), sliding friction
+   ``mu`` on every geom (torsional 0.005, rolling 0.0001: used only with
+   condim 4 / 6), solref ``(2 x timestep, 1)`` = (0.004 s, 1), solimp
+   ``(0.99, 0.999, 0.0005, 0.5, 2)``, margin 0, gap 0; Euler integrator,
+   Newton solver with up to 20 iterations and 8 line-search iterations. Elliptic
+   cones with these stiff contacts diverged under tangential loads (CPU
+   MuJoCo check), and MuJoCo's default softness lets a loaded contact creep.
+
+Everything runs as one jitted function vmapped over grasps and directions
+(:class:`mujoco.mjx.Data`; the MJX model is shared; only ``qpos``, ``ctrl``
+and ``xfrc_applied`` differ between grasps), in chunks of ``batch_size``
+grasps that reuse one compiled program. :func:`protocol_lines` states the
+protocol of a result in words, with its numbers.
+
+Host code (trimesh, MJCF assembly, hand Jacobians) builds the model and the
+set-points; the squeeze LP and the simulation are traced.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import time
-from typing import NamedTuple, Optional
+from typing import Callable, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
@@ -61,56 +95,33 @@ from gqjax import defaults
 from gqjax.contacts import load_mesh
 from gqjax.hands.kinematics import quat_to_mat
 
-# --- protocol defaults (candidates for gqjax.defaults) -----------------------
-# (The zero-normal and joint-lever thresholds live in gqjax.defaults.)
-#: Gravity magnitude used to turn mass ratios into forces (m/s^2).
-GRAVITY = 9.81
-#: Disturbance force as a multiple of the object's weight (DexGraspNet: 1 g).
-DISTURBANCE_RATIO = 1.0
-#: Squeeze force per finger as a multiple of the object's weight.
-SQUEEZE_RATIO = 3.0
-#: Fingertip radius as a fraction of the hull's largest extent.
-FINGERTIP_RADIUS_REL = 0.06
-#: Set-point depth behind the surface as a fraction of the fingertip radius;
-#: sets the finger stiffness kp = squeeze * m g / depth.
-SQUEEZE_DEPTH_REL = 0.5
-#: Initial clearance between fingertip and surface, fraction of the radius.
-START_GAP_REL = 0.05
-#: Success thresholds: centre-of-mass displacement as a fraction of the hull's
-#: largest extent, and rotation (radians, ~10 degrees).
-MAX_DISPLACEMENT_REL = 0.1
-MAX_ROTATION = 0.1745
-#: Fingertip mass as a fraction of the object mass (small, but heavy enough
-#: that kp / m_f is resolved by the time step).
-FINGER_MASS_REL = 0.2
-#: Simulation time step (s) and the steps of each phase.
-TIMESTEP = 0.002
-SQUEEZE_STEPS = 100
-DISTURB_STEPS = 150
-#: Constraint-solver iterations (MJX Newton); a handful suffices for a few
-#: contacts and keeps the batch fast.
-SOLVER_ITERATIONS = 8
-LS_ITERATIONS = 8
-#: Contact softness: time constant as a multiple of the time step (MuJoCo's
-#: stiffest stable choice is 2) and a stiff impedance. MuJoCo's default
-#: (0.02 s, 0.9-0.95) lets a loaded frictional contact creep ~5 cm/s, which
-#: would fail every grasp; these values cut the creep ~15x (CPU MuJoCo check
-#: on a 10 cm box held antipodally under 1 g).
-SOLREF_TIMESTEPS = 2.0
-SOLIMP = (0.99, 0.999, 0.0005, 0.5, 2.0)
-#: Object density (kg/m^3) used for the mass when none is given.
-DENSITY = 1000.0
-#: Parking distance of masked (inactive) fingertips, in hull extents.
-PARK_DISTANCE_REL = 10.0
+# --- protocol (values in gqjax.defaults, "Validation protocol") ---------------
+# Module-level names kept for callers; see gqjax.defaults for each value's why.
+GRAVITY = defaults.VALIDATE_GRAVITY
+DISTURBANCE_RATIO = defaults.VALIDATE_DISTURBANCE_RATIO
+SQUEEZE_RATIO = defaults.VALIDATE_SQUEEZE_RATIO
+FINGERTIP_RADIUS_REL = defaults.VALIDATE_FINGERTIP_RADIUS_REL
+SQUEEZE_DEPTH_REL = defaults.VALIDATE_SQUEEZE_DEPTH_REL
+START_GAP_REL = defaults.VALIDATE_START_GAP_REL
+MAX_DISPLACEMENT_REL = defaults.VALIDATE_MAX_DISPLACEMENT_REL
+MAX_ROTATION = defaults.VALIDATE_MAX_ROTATION
+FINGER_MASS_REL = defaults.VALIDATE_FINGER_MASS_REL
+TIMESTEP = defaults.VALIDATE_TIMESTEP
+SQUEEZE_STEPS = defaults.VALIDATE_SQUEEZE_STEPS
+DISTURB_STEPS = defaults.VALIDATE_DISTURB_STEPS
+SOLVER_ITERATIONS = defaults.VALIDATE_SOLVER_ITERATIONS
+LS_ITERATIONS = defaults.VALIDATE_LS_ITERATIONS
+SOLREF_TIMESTEPS = defaults.VALIDATE_SOLREF_TIMESTEPS
+SOLIMP = tuple(defaults.VALIDATE_SOLIMP)
+DENSITY = defaults.VALIDATE_DENSITY
+PARK_DISTANCE_REL = defaults.VALIDATE_PARK_DISTANCE_REL
+HAND_SQUEEZE_DEPTH_REL = defaults.VALIDATE_HAND_SQUEEZE_DEPTH_REL
+TORSIONAL = defaults.VALIDATE_TORSIONAL_FRICTION
+ROLLING = defaults.VALIDATE_ROLLING_FRICTION
+#: Squeeze modes of :func:`simulate`.
+SQUEEZE_MODES = ("balanced", "equal")
 
-# --- hand mode (candidates for gqjax.defaults) ---------------------------------
-#: Hand mode: how far past its planned contact each fingertip is commanded,
-#: as a fraction of the hull's largest extent. It exceeds the planner's
-#: touch tolerance (2 % of the size), so a tip left a little short of the
-#: surface still closes onto it, and it sets the joint stiffness
-#: kp_j = squeeze * m g * L_j^2 / depth (L_j: the joint's lever, the fastest
-#: fingertip speed per unit joint speed at the hand's qpos0).
-HAND_SQUEEZE_DEPTH_REL = 0.05
+# --- hand mode ------------------------------------------------------------------
 #: Hand geom types that collide with the object hull as they are (the
 #: pairs with a mesh that MJX's collision driver implements). MJX has no
 #: cylinder- or ellipsoid-mesh collision: those geoms touch the object
@@ -125,10 +136,12 @@ HAND_OBJECT = "gqjax_object"
 #: The six disturbance directions, in the order of the result's columns.
 DIRECTIONS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
                       dtype=np.float64)
+#: Their names, in the same order.
+DIRECTION_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
 class ValidationResult(NamedTuple):
-    """Per-grasp outcome of :func:`simulate` (numpy arrays, N grasps).
+    """Per-grasp outcome of :func:`simulate` (numpy arrays, N grasps, m contacts).
 
     Attributes:
       success: (N,) bool: the squeeze left the object in place (thresholds
@@ -143,6 +156,17 @@ class ValidationResult(NamedTuple):
       held: (N, 6) bool, held in each direction (the squeeze not included).
       settings: dict of every setting used (forces, thresholds, steps, ...).
       wall_time: seconds for the call (model build and compile included).
+      squeeze_forces: (N, m, 3) commanded contact forces (N) in the object
+        frame (zero for masked contacts).
+      balanced: (N,) bool: the squeeze is in equilibrium (net wrench below
+        ``defaults.VALIDATE_LP_BALANCE_TOL``); the equal squeeze is tested
+        the same way.
+      squeeze_residual: (N,) the squeeze's net wrench, L1 over force and
+        torque / hull radius, per unit of total normal force.
+      squeeze_margin: (N,) the balanced LP's least edge weight ``t`` in
+        [0, 1] (1: every cone edge of every finger equally loaded; > 0 with
+        a balanced squeeze means force closure for the LP's cones when the
+        grasp's wrenches span 6-D); 0 for the equal squeeze.
     """
 
     success: np.ndarray
@@ -153,8 +177,293 @@ class ValidationResult(NamedTuple):
     held: np.ndarray
     settings: dict
     wall_time: float
+    squeeze_forces: Optional[np.ndarray] = None
+    balanced: Optional[np.ndarray] = None
+    squeeze_residual: Optional[np.ndarray] = None
+    squeeze_margin: Optional[np.ndarray] = None
 
 
+class SqueezeForces(NamedTuple):
+    """Per-grasp squeeze of :func:`balanced_squeeze` (numpy, N grasps, m contacts).
+
+    Attributes:
+      forces: (N, m, 3) contact forces on the object, in units where the
+        strongest finger's normal component is 1 (zero for masked contacts).
+      balanced: (N,) bool, net wrench below the tolerance.
+      residual: (N,) net wrench (L1 of force and torque / radius) per unit
+        total normal force.
+      margin: (N,) least edge weight ``t`` in [0, 1].
+      weights: (N, m, k) edge weights (sum 1 over the active edges).
+    """
+
+    forces: np.ndarray
+    balanced: np.ndarray
+    residual: np.ndarray
+    margin: np.ndarray
+    weights: np.ndarray
+
+
+# --- balanced squeeze (the LP) --------------------------------------------------
+
+@contextlib.contextmanager
+def _float64():
+    """Trace and run inside with float64 enabled (the LP's precision)."""
+    ctx = getattr(jax, "enable_x64", None)
+    if ctx is None:  # older JAX
+        from jax.experimental import enable_x64 as ctx
+        with ctx():
+            yield
+        return
+    with ctx(True):
+        yield
+
+
+def cone_edges(normals, friction, cone="mujoco"):
+    """(..., m, k, 3) friction-cone edges at unit normal force.
+
+    ``cone="mujoco"``: MJX's pyramidal cone, the k = 4 edges
+    ``n + mu t1, n - mu t1, n + mu t2, n - mu t2`` in the contact frame MJX
+    builds from the normal (``mujoco.mjx`` ``math.make_frame``: ``t1`` the
+    unit projection of y, or of z when ``|n_y| >= 0.5``; ``t2 = n x t1``).
+    ``cone=k`` (int): the pyramid ``n + mu (cos a t1 + sin a t2)``,
+    ``a = 2 pi j / k``, inscribed in the circular cone, with gqjax's frame
+    rule (``t1`` from the coordinate axis of smallest ``|n|`` component).
+    ``friction`` broadcasts against ``normals[..., 0]``.
+    """
+    n = normals
+    mu = jnp.asarray(friction, n.dtype)[..., None, None]
+    if cone == "mujoco":
+        y = jnp.array([0.0, 1.0, 0.0], n.dtype)
+        z = jnp.array([0.0, 0.0, 1.0], n.dtype)
+        e = jnp.where(((n[..., 1] > -0.5) & (n[..., 1] < 0.5))[..., None], y, z)
+    else:
+        axis = jnp.argmin(jnp.abs(n), axis=-1)
+        e = jax.nn.one_hot(axis, 3, dtype=n.dtype)
+    t1 = e - jnp.sum(e * n, -1, keepdims=True) * n
+    t1 = t1 / jnp.linalg.norm(t1, axis=-1, keepdims=True)
+    t2 = jnp.cross(n, t1)
+    if cone == "mujoco":
+        tang = jnp.stack([t1, -t1, t2, -t2], axis=-2)
+    else:
+        a = 2.0 * jnp.pi * jnp.arange(int(cone), dtype=n.dtype) / int(cone)
+        tang = (jnp.cos(a)[:, None] * t1[..., None, :] + jnp.sin(a)[:, None] * t2[..., None, :])
+    return n[..., None, :] + mu * tang
+
+
+def _lp_ipm(A, b, c, iters, stop):
+    """min c.x s.t. A x = b, x >= 0 (one small dense LP), Mehrotra predictor-corrector.
+
+    Infeasible start from Mehrotra's point; the normal equations (p x p) are
+    solved by Cholesky with a tiny diagonal shift. The iterate of least
+    ``max|b - A x| + max|c - A^T y - s| / (1 + max|c|) + x.s / n`` is
+    returned: the normal equations of an iterate converged far below the
+    stop test lose accuracy, and later iterates could wander. Returns
+    ``(x, merit)``.
+    """
+    p, n = A.shape
+    eye = jnp.eye(p, dtype=A.dtype)
+    cmax = 1.0 + jnp.max(jnp.abs(c))
+    AAt = A @ A.T + 1e-12 * eye
+    x = A.T @ jnp.linalg.solve(AAt, b)
+    y = jnp.linalg.solve(AAt, A @ c)
+    s = c - A.T @ y
+    x = x + jnp.maximum(-1.5 * jnp.min(x), 0.0)
+    s = s + jnp.maximum(-1.5 * jnp.min(s), 0.0)
+    xs = x @ s
+    x = x + 0.5 * xs / jnp.sum(s)
+    s = s + 0.5 * xs / jnp.sum(x)
+
+    def merit(x, y, s):
+        return (jnp.max(jnp.abs(b - A @ x)) + jnp.max(jnp.abs(c - A.T @ y - s)) / cmax
+                + x @ s / n)
+
+    def step_length(v, dv):
+        ratio = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
+        return jnp.minimum(1.0, jnp.min(ratio))
+
+    def body(_, carry):
+        (x, y, s), best = carry
+        rp = b - A @ x
+        rd = c - A.T @ y - s
+        mu = x @ s / n
+        done = ((mu < stop) & (jnp.max(jnp.abs(rp)) < stop)
+                & (jnp.max(jnp.abs(rd)) < stop * cmax))
+        d = x / s
+        M = (A * d) @ A.T
+        M = M + (1e-15 * jnp.max(jnp.diag(M)) + 1e-300) * eye
+        L = jnp.linalg.cholesky(M)
+
+        def direction(rc):
+            rhs = rp - A @ (rc / s) + A @ (d * rd)
+            dy = jax.scipy.linalg.cho_solve((L, True), rhs)
+            ds = rd - A.T @ dy
+            return (rc - x * ds) / s, dy, ds
+
+        dx, dy, ds = direction(-x * s)
+        ap, ad = step_length(x, dx), step_length(s, ds)
+        sigma = ((x + ap * dx) @ (s + ad * ds) / n / mu) ** 3
+        dx, dy, ds = direction(-x * s + sigma * mu - dx * ds)
+        ap, ad = 0.99 * step_length(x, dx), 0.99 * step_length(s, ds)
+        new = (x + ap * dx, y + ad * dy, s + ad * ds)
+        new = jax.tree_util.tree_map(lambda o, v: jnp.where(done, o, v), (x, y, s), new)
+        better = merit(*new) < merit(*best)
+        best = jax.tree_util.tree_map(lambda o, v: jnp.where(better, v, o), best, new)
+        return new, best
+
+    init = (x, y, s)
+    _, best = jax.lax.fori_loop(0, iters, body, (init, init))
+    return best[0], merit(*best)
+
+
+def _squeeze_lp(points, normals, mask, friction, center, torque_scale, *, cone, iters, stop,
+                penalty):
+    """The balanced-squeeze LP of ONE grasp (see :func:`balanced_squeeze`).
+
+    Standard form, variables ``x = [nu (m k), t, s+ (6), s- (6)] >= 0``, edge
+    weights ``lambda = t / K + nu`` on the K active edges:
+
+      min  -t + penalty * sum(s+ + s-)
+      s.t. G nu + t mean_active(G) + s+ - s- = 0   (net wrench, 6 rows)
+           sum(nu) + t = 1                         (unit total normal force)
+
+    ``G`` holds the edge wrenches ``[e, s (p - c) x e]``. Masked contacts'
+    columns are zero with cost 1 (driven to 0).
+    """
+    m = points.shape[0]
+    dt = points.dtype
+    e = cone_edges(normals, friction, cone)                        # (m, k, 3)
+    k = e.shape[1]
+    tq = torque_scale * jnp.cross((points - center)[:, None, :], e)
+    act = jnp.repeat(mask[:, None], k, axis=1).reshape(m * k)
+    w = (jnp.concatenate([e, tq], -1).reshape(m * k, 6)) * act[:, None]
+    na = jnp.maximum(jnp.sum(act), 1)
+    nv = m * k
+    eye = jnp.eye(6, dtype=dt)
+    A = jnp.concatenate([
+        jnp.concatenate([w.T, (jnp.sum(w, 0) / na)[:, None], eye, -eye], axis=1),
+        jnp.concatenate([act.astype(dt), jnp.ones(1, dt), jnp.zeros(12, dt)])[None]], axis=0)
+    b = jnp.zeros(7, dt).at[6].set(1.0)
+    c = jnp.concatenate([jnp.where(act, 0.0, 1.0).astype(dt), -jnp.ones(1, dt),
+                         jnp.full(12, penalty, dt)])
+    x, _ = _lp_ipm(A, b, c, iters, stop)
+    x = jnp.maximum(x, 0.0)
+    t = jnp.clip(x[nv], 0.0, 1.0)
+    lam = jnp.where(act, x[:nv] + t / na, 0.0)
+    lam = lam / jnp.maximum(jnp.sum(lam), 1e-300)
+    residual = jnp.sum(jnp.abs(w.T @ lam))
+    forces = jnp.einsum("mk,mkd->md", lam.reshape(m, k), e)
+    return forces, residual, t, lam.reshape(m, k)
+
+
+@functools.partial(jax.jit, static_argnames=("cone", "iters", "stop", "penalty"))
+def _squeeze_lp_batch(points, normals, mask, friction, center, torque_scale, *, cone, iters,
+                      stop, penalty):
+    fn = functools.partial(_squeeze_lp, cone=cone, iters=iters, stop=stop, penalty=penalty)
+    return jax.vmap(fn, in_axes=(0, 0, 0, 0, None, None))(points, normals, mask, friction,
+                                                          center, torque_scale)
+
+
+def _net_residual(points, normals, mask, forces, center, torque_scale):
+    """L1 net wrench of (N, m, 3) forces per unit total normal force (host numpy)."""
+    f = np.where(mask[..., None], forces, 0.0)
+    net = np.concatenate([f.sum(1), torque_scale * np.cross(points - center, f).sum(1)], -1)
+    total = np.maximum(np.sum(np.einsum("nmd,nmd->nm", f, normals), 1), 1e-300)
+    return np.sum(np.abs(net), -1) / total
+
+
+def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
+                     torque_scale: Optional[float] = None, cone=defaults.VALIDATE_LP_CONE,
+                     cone_fraction: Optional[float] = None,
+                     batch_size: Optional[int] = None) -> SqueezeForces:
+    """Contact forces in equilibrium for each grasp: a small LP per grasp, batched.
+
+    For each grasp, non-negative weights ``lambda_ij`` on the edges
+    ``e_ij`` of each contact's friction cone (:func:`cone_edges`; by default
+    MJX's own pyramid, so the forces lie in the simulated cone), with unit
+    total (``sum lambda = 1``, i.e. unit total normal force) and zero net
+    wrench ``sum_ij [e_ij, s (p_i - c) x e_ij] lambda_ij = 0``, that
+    maximise the least weight ``t`` (every edge carries at least ``t / K``
+    of the total, K active edges): forces deep inside their cones, every
+    finger pressing. Grasps without such a squeeze get the least net wrench
+    (L1, within ``1 / defaults.VALIDATE_LP_PENALTY``), then the largest
+    ``t``. The forces are ``f_i = sum_j lambda_ij e_ij`` scaled so that the
+    strongest finger's normal component is 1.
+
+    The LP (7 rows, ``m K + 13`` columns, :func:`_squeeze_lp`) is solved by
+    a batched interior-point method in JAX, float64 (on any device); tests
+    check it against scipy's HiGHS.
+
+    Args:
+      points, normals: (N, m, 3) contacts and inward normals (object frame).
+      friction: Coulomb coefficient, scalar or (N,).
+      mask: optional (N, m) bool of active contacts.
+      center: (3,) torque reference (default the origin; with a zero net
+        force the net torque does not depend on it, only the residual's
+        weighting does).
+      torque_scale: ``s`` (default 1 / the largest ``|p - c|`` over the batch).
+      cone: ``"mujoco"`` (MJX's 4-edge pyramid in its contact frame) or an
+        int k (k edges inscribed in the circular cone).
+      cone_fraction: the LP's friction as a fraction of ``friction``
+        (default 1 for ``"mujoco"``; ``defaults.VALIDATE_LP_CONE_FRACTION``
+        = 1/sqrt(2) for k edges, a circle inside MuJoCo's pyramid in any
+        frame).
+      batch_size: grasps per compiled call (default all).
+
+    Returns:
+      :class:`SqueezeForces`.
+    """
+    if cone != "mujoco" and (isinstance(cone, bool) or not isinstance(cone, (int, np.integer))
+                             or cone < 3):
+        raise ValueError(f"cone must be 'mujoco' or an int >= 3, got {cone!r}")
+    if cone_fraction is None:
+        cone_fraction = 1.0 if cone == "mujoco" else defaults.VALIDATE_LP_CONE_FRACTION
+    cone = cone if cone == "mujoco" else int(cone)
+    points = np.asarray(points, np.float64)
+    normals = np.asarray(normals, np.float64)
+    if points.ndim == 2:
+        points, normals = points[None], normals[None]
+    n, m, _ = points.shape
+    mask = np.ones((n, m), bool) if mask is None else np.asarray(mask, bool)
+    nn = np.linalg.norm(normals, axis=-1, keepdims=True)
+    normals = np.where(mask[..., None] & (nn > 0), normals / np.where(nn > 0, nn, 1.0),
+                       np.array([0.0, 0.0, 1.0]))
+    points = np.where(mask[..., None], points, 0.0)
+    center = np.zeros(3) if center is None else np.asarray(center, np.float64)
+    if torque_scale is None:
+        r = np.linalg.norm(points - center, axis=-1)[mask]
+        torque_scale = 1.0 / max(float(r.max()) if r.size else 1.0, 1e-12)
+    mu = np.broadcast_to(np.asarray(friction, np.float64) * float(cone_fraction), (n,))
+    # Canonical shapes, so that few programs serve every call: contacts
+    # padded (masked) to a multiple of 4, the batch to a power of two >= 8.
+    mp = 4 * -(-m // 4)
+    grow = ((0, 0), (0, mp - m), (0, 0))
+    points_lp = np.pad(points, grow)
+    normals_lp = np.pad(normals, grow)
+    normals_lp[:, m:, 2] = 1.0
+    mask_lp = np.pad(mask, grow[:2])
+    bs = n if batch_size is None else max(1, min(int(batch_size), n))
+    bs = max(8, 1 << (bs - 1).bit_length())
+    kw = dict(cone=cone, iters=int(defaults.VALIDATE_LP_ITERATIONS),
+              stop=float(defaults.VALIDATE_LP_STOP), penalty=float(defaults.VALIDATE_LP_PENALTY))
+    outs = []
+    with _float64():
+        for lo in range(0, n, bs):
+            sl = [a[lo:lo + bs] for a in (points_lp, normals_lp, mask_lp, mu)]
+            pad = bs - len(sl[0])
+            if pad:
+                sl = [np.concatenate([a, np.repeat(a[-1:], pad, 0)]) for a in sl]
+            res = _squeeze_lp_batch(*(jnp.asarray(a) for a in sl), jnp.asarray(center),
+                                    jnp.asarray(torque_scale, jnp.float64), **kw)
+            outs.append([np.asarray(x)[:bs - pad] for x in res])
+    forces, residual, t, lam = (np.concatenate(x) for x in zip(*outs))
+    forces, lam = forces[:, :m], lam[:, :m]
+    fn = np.einsum("nmd,nmd->nm", forces, normals)
+    top = np.max(np.where(mask, fn, 0.0), axis=1)
+    forces = forces / np.where(top > 0, top, 1.0)[:, None, None]
+    forces = np.where(mask[..., None], forces, 0.0)
+    balanced = residual <= defaults.VALIDATE_LP_BALANCE_TOL
+    return SqueezeForces(forces=forces, balanced=balanced, residual=residual, margin=t,
+                         weights=lam)
 # --- input handling -----------------------------------------------------------
 
 def _as_grasps(grasps, mask):
@@ -190,6 +499,14 @@ def _as_grasps(grasps, mask):
     return points, normals, mask
 
 
+def _hull_settings(hull) -> dict:
+    """Centre of mass, radius and contact extras shared by both model builders."""
+    c = np.asarray(hull.center_mass, np.float64)
+    radius = float(np.max(np.linalg.norm(np.asarray(hull.vertices) - c, axis=1)))
+    return dict(center_of_mass=c.tolist(), hull_radius=radius, margin=0.0, gap=0.0,
+                friction_torsional=TORSIONAL, friction_rolling=ROLLING)
+
+
 def _positive(name, value):
     value = float(value)
     if not np.isfinite(value) or value <= 0:
@@ -216,8 +533,8 @@ def _mjcf(hull, m: int, *, mass, friction, radius, kp, damping, finger_mass, tim
         fingers.append(
             f'<body name="finger{i}">{joints}'
             f'<geom type="sphere" size="{radius:.10g}" mass="{finger_mass:.10g}" '
-            f'friction="{friction:.10g} 0.005 0.0001" condim="{condim}" contype="2" '
-            f'conaffinity="1"/></body>')
+            f'friction="{friction:.10g} {TORSIONAL:.10g} {ROLLING:.10g}" condim="{condim}" '
+            f'contype="2" conaffinity="1" margin="0" gap="0"/></body>')
         actuators.extend(
             f'<position joint="f{i}{a}" kp="{kp:.10g}" ctrllimited="false"/>' for a in "xyz")
     solref = f'solref="{SOLREF_TIMESTEPS * timestep:.10g} 1" solimp="{_fmt(SOLIMP)}"'
@@ -231,8 +548,9 @@ def _mjcf(hull, m: int, *, mass, friction, radius, kp, damping, finger_mass, tim
   </asset>
   <worldbody>
     <body name="object"><freejoint name="object"/>
-      <geom type="mesh" mesh="hull" mass="{mass:.10g}" friction="{friction:.10g} 0.005 0.0001"
-            condim="{condim}" contype="1" conaffinity="2" {solref}/>
+      <geom type="mesh" mesh="hull" mass="{mass:.10g}"
+            friction="{friction:.10g} {TORSIONAL:.10g} {ROLLING:.10g}" condim="{condim}"
+            contype="1" conaffinity="2" margin="0" gap="0" {solref}/>
     </body>
     {''.join(fingers)}
   </worldbody>
@@ -292,7 +610,8 @@ def build_model(mesh, num_contacts: int, *, friction: float, mass: Optional[floa
                     condim=condim, cone="pyramidal",
                     solref=[SOLREF_TIMESTEPS * timestep, 1.0], solimp=list(SOLIMP),
                     hull_vertices=int(len(hull.vertices)), extent=extent,
-                    object="convex hull (trimesh)", gravity_in_model=0.0)
+                    object="convex hull (trimesh)", gravity_in_model=0.0,
+                    **_hull_settings(hull))
     return model, settings
 
 
@@ -409,7 +728,7 @@ def build_hand_model(mesh, hand, *, friction: float, mass: Optional[float] = Non
 
     def make_contact(g):
         g.contype, g.conaffinity = 2, 1
-        g.friction = [mu, 0.005, 0.0001]
+        g.friction = [mu, TORSIONAL, ROLLING]
         g.condim = condim
         g.solref = solref
         g.solimp = list(SOLIMP)
@@ -450,8 +769,8 @@ def build_hand_model(mesh, hand, *, friction: float, mass: Optional[float] = Non
     obj = spec.worldbody.add_body(name=HAND_OBJECT)
     obj.add_freejoint(name=HAND_OBJECT)
     obj.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=HAND_OBJECT, mass=mass,
-                 friction=[mu, 0.005, 0.0001], condim=condim, contype=1, conaffinity=2,
-                 solref=solref, solimp=list(SOLIMP))
+                 friction=[mu, TORSIONAL, ROLLING], condim=condim, contype=1, conaffinity=2,
+                 solref=solref, solimp=list(SOLIMP), margin=0.0, gap=0.0)
 
     names = list(hand.joint_names)
     for j in names:
@@ -495,7 +814,8 @@ def build_hand_model(mesh, hand, *, friction: float, mass: Optional[float] = Non
                     solver_iterations=int(iterations), ls_iterations=int(ls_iterations),
                     condim=condim, cone="pyramidal", solref=solref, solimp=list(SOLIMP),
                     hull_vertices=int(len(hull.vertices)), extent=extent,
-                    object="convex hull (trimesh)", gravity_in_model=0.0)
+                    object="convex hull (trimesh)", gravity_in_model=0.0,
+                    **_hull_settings(hull))
     return model, settings
 
 
@@ -534,8 +854,9 @@ def _as_hand_grasps(grasps, hand, mask):
 
 
 def _hand_initial_state(model, hand, settings, qpos, pos, quat, normals, mask, rng,
-                        position_noise):
-    """Per-grasp ``mjx.Data`` fields and object rotations (host numpy), hand mode.
+                        position_noise, *, points=None, squeeze_mode="balanced",
+                        batch_size=None):
+    """Per-grasp ``mjx.Data`` fields, object rotations and squeeze (host), hand mode.
 
     The simulation world is the hand's MJCF world: the hand stays where its
     MJCF puts it and the object starts at the planned relative pose. With
@@ -548,34 +869,38 @@ def _hand_initial_state(model, hand, settings, qpos, pos, quat, normals, mask, r
     of a mocap body would not follow a per-grasp wrist pose; moving the free
     object instead needs no mocap.)
 
-    Each planned joint's set-point is its planned value plus
-    ``tau_j / kp_j`` with ``tau = f sum_i J_i^T n_i`` (``J_i``: fingertip
-    ``i``'s position Jacobian at the planned configuration, ``n_i`` its
-    inward contact normal, ``f`` the squeeze force): the joint torques that
-    would push every tip into the object along its normal with force ``f``.
+    The squeeze forces ``f_i`` (object frame, :func:`_squeeze`) come from the
+    contacts ``points`` (default: the fingertip sites at the plan, in the
+    object frame) and ``normals``. Each planned joint's set-point is its
+    planned value plus ``tau_j / kp_j`` with ``tau = F sum_i J_i^T R_o f_i``
+    (``J_i``: fingertip ``i``'s position Jacobian at the planned
+    configuration, ``F`` the squeeze force): the joint torques that press
+    every tip on the object with its squeeze force. Position noise moves the
+    object only; the set-points are those of the plan.
 
     Returns:
-      ``(state, R_o)``: ``state`` a dict of ``qpos`` (N, nq) and ``ctrl``
-      (N, nu); ``R_o`` (N, 3, 3) the object frames' rotations in the world.
+      ``(state, R_o, squeeze)``: ``state`` a dict of ``qpos`` (N, nq) and
+      ``ctrl`` (N, nu); ``R_o`` (N, 3, 3) the object frames' rotations in the
+      world; ``squeeze`` the :class:`SqueezeForces` (unit strongest finger).
     """
     import mujoco
 
     n = len(qpos)
     nq_h = qpos.shape[1]
-    if position_noise > 0:
-        pos = pos + rng.normal(scale=position_noise, size=pos.shape)
     names = settings["joints"]
     dofs = np.asarray([model.jnt_dofadr[model.joint(j).id] for j in names], np.int64)
     acts = [model.actuator(f"gqjax_{j}").id for j in names]
     qadr = np.asarray([model.jnt_qposadr[model.joint(j).id] for j in names], np.int64)
     tips = [model.site(t).id for t in hand.tip_names]
+    m = len(tips)
     kp = np.asarray(settings["kp"])
     obj_qadr = int(model.jnt_qposadr[model.joint(HAND_OBJECT).id])
     p0 = np.asarray(hand.root_pos, np.float64)
     R0 = np.asarray(hand.root_mat, np.float64)
     full = np.zeros((n, model.nq))
-    ctrl = np.zeros((n, model.nu))
     rot = np.zeros((n, 3, 3))
+    jac = np.zeros((n, m, 3, len(names)))
+    tips_obj = np.zeros((n, m, 3))
     data = mujoco.MjData(model)
     jacp = np.zeros((3, model.nv))
     Rw = np.zeros(9)
@@ -586,21 +911,47 @@ def _hand_initial_state(model, hand, settings, qpos, pos, quat, normals, mask, r
         mujoco.mju_mat2Quat(qo, Ro.reshape(9))
         q = np.zeros(model.nq)
         q[:nq_h] = qpos[s]
-        q[obj_qadr:obj_qadr + 3] = p0 - Ro @ pos[s]
+        po = p0 - Ro @ pos[s]
+        q[obj_qadr:obj_qadr + 3] = po
         q[obj_qadr + 3:obj_qadr + 7] = qo
         data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)
-        tau = np.zeros(len(names))
         for i, sid in enumerate(tips):
-            if mask[s, i]:
-                mujoco.mj_jacSite(model, data, jacp, None, sid)
-                tau += (Ro @ normals[s, i]) @ jacp[:, dofs]
+            mujoco.mj_jacSite(model, data, jacp, None, sid)
+            jac[s, i] = jacp[:, dofs]
+            tips_obj[s, i] = (data.site_xpos[sid] - po) @ Ro
         full[s] = q
         rot[s] = Ro
-        ctrl[s, acts] = q[qadr] + settings["squeeze_force"] * tau / kp
-    return dict(qpos=full, ctrl=ctrl), rot
+    if position_noise > 0:
+        shift = rng.normal(scale=position_noise, size=(n, 3))
+        full[:, obj_qadr:obj_qadr + 3] -= np.einsum("nij,nj->ni", rot, shift)
+    contacts = tips_obj if points is None else points
+    squeeze = _squeeze(contacts, normals, mask, settings, squeeze_mode, batch_size)
+    f_world = np.einsum("nij,nmj->nmi", rot, squeeze.forces)
+    tau = np.einsum("nmd,nmdj->nj", np.where(mask[..., None], f_world, 0.0), jac)
+    ctrl0 = np.zeros((n, model.nu))
+    ctrl0[:, acts] = full[:, qadr]
+    ctrl = ctrl0.copy()
+    ctrl[:, acts] += settings["squeeze_force"] * tau / kp
+    return dict(qpos=full, ctrl=ctrl, ctrl0=ctrl0), rot, squeeze
 
+
+def _squeeze(points, normals, mask, settings, mode, batch_size=None) -> SqueezeForces:
+    """The squeeze of every grasp, unit strongest finger (object frame)."""
+    mu = settings["friction"]
+    center = np.asarray(settings["center_of_mass"], np.float64)
+    ts = 1.0 / settings["hull_radius"]
+    n, m, _ = normals.shape
+    if mode == "balanced":
+        return balanced_squeeze(points, normals, mu, mask=mask, center=center, torque_scale=ts,
+                                batch_size=batch_size)
+    forces = np.where(mask[..., None], normals, 0.0)
+    residual = _net_residual(np.where(mask[..., None], points, 0.0), normals, mask, forces,
+                             center, ts)
+    return SqueezeForces(forces=forces, balanced=residual <= defaults.VALIDATE_LP_BALANCE_TOL,
+                         residual=residual, margin=np.zeros(n),
+                         weights=np.zeros((n, m, 0)))
 
 # --- simulation (traced) -------------------------------------------------------
 
@@ -610,19 +961,22 @@ def _quat_angle(q, q0):
     return 2.0 * jnp.arccos(c)
 
 
-def _run_one(mx, d0, state, force, *, obj_body, obj_qadr, squeeze_steps, disturb_steps):
+def _run_one(mx, d0, state, force, *, obj_body, obj_qadr, squeeze_steps, disturb_steps,
+             ramp_steps):
     """Squeeze, then one constant disturbance, for ONE grasp and direction.
 
     Both phases run in a single ``lax.scan`` over one traced ``mjx.step`` (the
     force is switched on at ``squeeze_steps``): one step trace instead of two
     halves the compile time, at the price of repeating the squeeze phase for
-    each direction.
+    each direction. The actuator set-points move linearly from ``ctrl0`` to
+    ``ctrl`` over the first ``ramp_steps`` steps (a quasi-static close, no
+    impact), then stay.
 
     Args:
       mx: ``mjx.Model``; d0: ``mjx.Data`` template.
-      state: dict of the grasp's ``mjx.Data`` fields: ``qpos`` (nq,) initial
-        configuration (the object's free joint anywhere) and ``ctrl`` (nu,)
-        actuator set-points.
+      state: dict of the grasp's ``qpos`` (nq,) initial configuration (the
+        object's free joint anywhere), ``ctrl`` (nu,) the squeeze's actuator
+        set-points and ``ctrl0`` (nu,) the set-points at the start.
       force: (3,) disturbance force on the object's centre of mass.
 
     Returns:
@@ -632,10 +986,12 @@ def _run_one(mx, d0, state, force, *, obj_body, obj_qadr, squeeze_steps, disturb
     """
     from mujoco import mjx
 
+    state = dict(state)
+    ctrl0, ctrl1 = state.pop("ctrl0"), state.pop("ctrl")
     # The initial centre of mass from the free joint and the model's
     # body_ipos (the object body is a child of the world; saves tracing a
     # separate mjx.forward).
-    d = d0.replace(**state)
+    d = d0.replace(ctrl=ctrl0, **state)
     quat0 = state["qpos"][obj_qadr + 3:obj_qadr + 7]
     com0 = state["qpos"][obj_qadr:obj_qadr + 3] + quat_to_mat(quat0) @ mx.body_ipos[obj_body]
     zero = jnp.zeros_like(d.xfrc_applied)
@@ -651,7 +1007,9 @@ def _run_one(mx, d0, state, force, *, obj_body, obj_qadr, squeeze_steps, disturb
         # disturbance is judged from there.
         now = (d.xipos[obj_body], d.qpos[obj_qadr + 3:obj_qadr + 7])
         ref = jax.tree_util.tree_map(lambda a, b: jnp.where(t == squeeze_steps, a, b), now, ref)
-        d = d.replace(xfrc_applied=jnp.where(t >= squeeze_steps, loaded, zero))
+        a = jnp.minimum((t + 1).astype(ctrl0.dtype) / max(ramp_steps, 1), 1.0)
+        d = d.replace(xfrc_applied=jnp.where(t >= squeeze_steps, loaded, zero),
+                      ctrl=ctrl0 + a * (ctrl1 - ctrl0))
         return (mjx.step(mx, d), ref), None
 
     init = (d, (com0, quat0))
@@ -666,33 +1024,58 @@ def pose_of(com, quat, com0, quat0):
     return jnp.linalg.norm(com - com0), _quat_angle(quat, quat0)
 
 
-@functools.partial(jax.jit, static_argnames=("obj_body", "obj_qadr", "squeeze_steps",
-                                             "disturb_steps"))
-def _simulate_batch(mx, d0, state, forces, *, obj_body, obj_qadr, squeeze_steps,
-                    disturb_steps):
-    """:func:`_run_one` vmapped over grasps: state leaves (B, ...), forces (B, 6, 3).
+def _simulate_batch_impl(mx, d0, state, forces, *, obj_body, obj_qadr, squeeze_steps,
+                         disturb_steps, ramp_steps):
+    """:func:`_run_one` over grasps and directions: state leaves (B, ...), forces (B, 6, 3).
 
-    The model is an argument (not a closure) so that every call with the same
-    shapes and options reuses one compiled program.
+    The B x 6 runs are one flat vmap (a nested vmap traces and lowers
+    slower). The model is an argument (not a closure) so that every call with
+    the same shapes and options reuses one compiled program.
     """
+    b, nd, _ = forces.shape
     one = functools.partial(_run_one, obj_body=obj_body, obj_qadr=obj_qadr,
-                            squeeze_steps=squeeze_steps, disturb_steps=disturb_steps)
-    per_dir = jax.vmap(one, in_axes=(None, None, None, 0))
-    disp, rot, s_disp, s_rot, fin = jax.vmap(per_dir, in_axes=(None, None, 0, 0))(
-        mx, d0, state, forces)
+                            squeeze_steps=squeeze_steps, disturb_steps=disturb_steps,
+                            ramp_steps=ramp_steps)
+    flat = jax.tree_util.tree_map(lambda a: jnp.repeat(a, nd, axis=0), state)
+    out = jax.vmap(one, in_axes=(None, None, 0, 0))(mx, d0, flat, forces.reshape(b * nd, 3))
+    disp, rot, s_disp, s_rot, fin = (a.reshape(b, nd) for a in out)
     return disp, rot, s_disp[:, 0], s_rot[:, 0], jnp.all(fin, axis=1)
 
 
-def _initial_state(points, normals, mask, settings, rng, position_noise):
-    """qpos (N, nq) and ctrl (N, nu) for every grasp (host numpy)."""
+_STATIC = ("obj_body", "obj_qadr", "squeeze_steps", "disturb_steps", "ramp_steps")
+_simulate_batch = jax.jit(_simulate_batch_impl, static_argnames=_STATIC)
+# Small CPU batches: XLA's backend optimisation costs more than it saves
+# (defaults.VALIDATE_CPU_FAST_COMPILE_MAX).
+_simulate_batch_fast_compile = jax.jit(
+    _simulate_batch_impl, static_argnames=_STATIC,
+    compiler_options={"xla_backend_optimization_level": 0})
+
+
+def _batch_program(batch: int):
+    if jax.default_backend() == "cpu" and batch <= defaults.VALIDATE_CPU_FAST_COMPILE_MAX:
+        return _simulate_batch_fast_compile
+    return _simulate_batch
+
+
+def _initial_state(points, normals, mask, settings, rng, position_noise, forces=None):
+    """qpos (N, nq) and ctrl (N, nu) for every grasp (host numpy), fingertip mode.
+
+    ``forces`` (N, m, 3): the squeeze, unit strongest finger (default: the
+    equal squeeze, ``n_i``); finger ``i``'s set-point is
+    ``depth * forces_i`` past its touching position ``p_i - r n_i``, so its
+    spring (``kp = F / depth``) pushes with ``F forces_i`` at contact.
+    Position noise moves the fingers, not their forces.
+    """
     n, m, _ = points.shape
     r = settings["fingertip_radius"]
     gap = START_GAP_REL * r
     depth = settings["squeeze_depth"]
+    if forces is None:
+        forces = normals
     if position_noise > 0:
         points = points + rng.normal(scale=position_noise, size=points.shape)
     start = points - (r + gap) * normals
-    target = points - r * normals + depth * normals
+    target = points - r * normals + depth * forces
     # Masked fingertips are parked far away and held there.
     park = np.broadcast_to((PARK_DISTANCE_REL * settings["extent"]
                             * (1.0 + np.arange(m, dtype=np.float64)))[None, :, None], (1, m, 3))
@@ -701,24 +1084,32 @@ def _initial_state(points, normals, mask, settings, rng, position_noise):
     obj = np.tile(np.array([0.0, 0, 0, 1, 0, 0, 0]), (n, 1))
     qpos = np.concatenate([obj, start.reshape(n, 3 * m)], axis=1)
     ctrl = target.reshape(n, 3 * m)
-    return dict(qpos=qpos, ctrl=ctrl)
+    return dict(qpos=qpos, ctrl=ctrl, ctrl0=start.reshape(n, 3 * m))
+
+
+def _default_batch() -> int:
+    platform = jax.default_backend()
+    return (defaults.VALIDATE_BATCH_CPU if platform == "cpu"
+            else defaults.VALIDATE_BATCH_ACCELERATOR)
 
 
 def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optional[float] = None,
              fingertip_radius: Optional[float] = None, squeeze: float = SQUEEZE_RATIO,
+             squeeze_mode: str = "balanced",
              disturbance: float = DISTURBANCE_RATIO, max_displacement: Optional[float] = None,
              max_rotation: float = MAX_ROTATION, squeeze_steps: int = SQUEEZE_STEPS,
              disturb_steps: int = DISTURB_STEPS, timestep: float = TIMESTEP,
              iterations: int = SOLVER_ITERATIONS, ls_iterations: int = LS_ITERATIONS,
              condim: int = 3, position_noise: float = 0.0, seed: int = 0,
-             batch_size: Optional[int] = None) -> ValidationResult:
-    """Simulate each grasp under six disturbances in MJX (see the module doc).
+             batch_size: Optional[int] = None,
+             progress: Optional[Callable[[int, int], None]] = None) -> ValidationResult:
+    """Simulate each grasp under six disturbances in MJX (the module doc's protocol).
 
     Two contact models share the protocol (squeeze, six disturbances, the
     success thresholds) and the batched MJX program:
 
     * ``hand=None``: fingertip spheres, one per contact, position-controlled
-      to squeeze along the contact normals (module doc, item 2).
+      to press with the squeeze forces (module doc, item 3).
     * ``hand=`` a :class:`gqjax.hands.Hand`: the hand itself at its planned
       configuration (:func:`build_hand_model`). The hand's base is fixed and
       the object starts at the planned pose relative to it (the planned
@@ -727,22 +1118,23 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
       through spheres covering them, see :data:`MESH_COLLIDING_GEOMS`); the
       six disturbances act along the object frame's axes; every planned
       joint is held by a position actuator whose set-point is the planned
-      value closed a little further, by ``tau_j / kp_j`` with ``tau = f sum_i J_i^T n_i``
-      (fingertip Jacobians ``J_i`` at the plan, inward normals ``n_i``,
-      squeeze force ``f = squeeze * m g``), so each finger presses on the
-      object with about ``f`` and a tip that stopped short of the surface
-      (within ``HAND_SQUEEZE_DEPTH_REL`` of the extent) still closes onto
-      it. Limits of the hand mode: the base (wrist) is rigidly fixed, i.e.
-      an ideal arm; joint limits, fixed tendons and equality constraints of
-      the MJCF are kept, its own actuators and sensors are replaced or
-      dropped, self-collisions between fingers are off, geoms of types
-      with no sphere cover are left out of contact (listed in
-      ``settings["excluded_geoms"]``); the hand's friction is the
-      ``friction`` given, not the MJCF's; the model has no gravity (the
-      disturbance stands for it); the equal per-finger squeeze pushes an
-      unbalanced grasp (normals not summing to about zero) off, as in the
-      fingertip mode; only the built-in hands are tested in simulation
-      (the Shadow Hand builds and loads into MJX, untested beyond that).
+      value plus ``tau_j / kp_j`` with ``tau = F sum_i J_i^T f_i``
+      (fingertip Jacobians ``J_i`` at the plan, ``f_i`` the same squeeze
+      forces as the fingertip mode's, from the grasp's contacts: ``.points``
+      when the grasps have them, else the fingertip sites), so each finger
+      presses on the object with its share of the squeeze and a tip that
+      stopped short of the surface (within ``HAND_SQUEEZE_DEPTH_REL`` of the
+      extent) still closes onto it. Limits of the hand mode: the base
+      (wrist) is rigidly fixed, i.e. an ideal arm; joint limits, fixed
+      tendons and equality constraints of the MJCF are kept, its own
+      actuators and sensors are replaced or dropped, self-collisions between
+      fingers are off, geoms of types with no sphere cover are left out of
+      contact (listed in ``settings["excluded_geoms"]``); the hand's
+      friction is the ``friction`` given, not the MJCF's; a finger with
+      fewer joints than 3 presses with the part of ``f_i`` its joints can
+      push (``J_i^T f_i``); only the built-in hands are tested in
+      simulation (the Shadow Hand builds and loads into MJX, untested beyond
+      that).
 
     Args:
       mesh: ``trimesh.Trimesh`` or mesh path (metres). The object simulated is
@@ -752,9 +1144,9 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
         ``(points, normals)``; normals point INTO the object; a single grasp
         (m, 3) is accepted as N = 1. Hand mode: an object with ``.qpos``
         (N, nq) hand configurations, ``.wrist_pos`` (N, 3),
-        ``.wrist_quat`` (N, 4) (the hand frame in the object frame) and
-        ``.normals`` (N, m, 3) at the m fingertips, e.g.
-        :class:`gqjax.plan.HandPlanResult`.
+        ``.wrist_quat`` (N, 4) (the hand frame in the object frame),
+        ``.normals`` (N, m, 3) at the m fingertips and optionally
+        ``.points`` (N, m, 3), e.g. :class:`gqjax.plan.HandPlanResult`.
       hand: ``None`` (fingertip spheres) or the :class:`gqjax.hands.Hand`
         the grasps were planned with (loaded from a file, or a built-in).
       friction: Coulomb coefficient of every contact.
@@ -763,7 +1155,10 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
       mass: object mass (kg); default hull volume x :data:`DENSITY`.
       fingertip_radius: sphere radius (m); default a fraction of the extent
         (fingertip mode only).
-      squeeze: squeeze force per finger, in object weights.
+      squeeze: the strongest finger's squeeze force, in object weights.
+      squeeze_mode: ``"balanced"`` (forces in equilibrium,
+        :func:`balanced_squeeze`) or ``"equal"`` (every finger ``F`` along
+        its normal).
       disturbance: disturbance force, in object weights.
       max_displacement: success threshold on the centre-of-mass displacement
         (m); default :data:`MAX_DISPLACEMENT_REL` x the hull's largest extent.
@@ -773,42 +1168,54 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
       condim: 3 (frictional point contact) or 4 (plus torsional friction).
       position_noise: std (m) of Gaussian noise added to the contact points
         (fingertip mode) or to the wrist position (hand mode) before the
-        simulation (0: none); drawn from ``seed``.
+        simulation (0: none); drawn from ``seed``. The squeeze forces are
+        those of the nominal grasp.
       seed: seed of that noise; results are deterministic for a fixed seed.
-      batch_size: grasps per device batch (default: all at once). Fixed
-        batches are padded, so every batch reuses one compiled program.
+      batch_size: grasps per device batch (default
+        ``defaults.VALIDATE_BATCH_ACCELERATOR`` on an accelerator,
+        ``VALIDATE_BATCH_CPU`` on CPU, at most N). Batches are padded, so
+        every batch reuses one compiled program.
+      progress: optional ``progress(done, total)`` called after each batch
+        (grasps done so far).
 
     The simulation runs in JAX's default float precision (float32, or
     float64 with ``jax_enable_x64``), which is what ``mjx.put_model`` gives;
-    MJX does not support mixing the two.
+    MJX does not support mixing the two. The squeeze LP runs in float64.
 
     Returns:
       :class:`ValidationResult`.
 
     Raises:
-      ValueError: malformed grasps, non-positive settings, a hand without a
-        usable MJCF.
+      ValueError: malformed grasps, non-positive settings, an unknown
+        squeeze mode, a hand without a usable MJCF.
     """
     from mujoco import mjx
 
     t0 = time.perf_counter()
     disturbance = _positive("disturbance", disturbance)
     max_rotation = _positive("max_rotation", max_rotation)
+    if squeeze_mode not in SQUEEZE_MODES:
+        raise ValueError(f"squeeze_mode must be one of {SQUEEZE_MODES}, got {squeeze_mode!r}")
     for name, v in (("squeeze_steps", squeeze_steps), ("disturb_steps", disturb_steps)):
         if int(v) != v or v < 1:
             raise ValueError(f"{name} must be a positive integer, got {v}")
     if position_noise < 0:
         raise ValueError(f"position_noise must be >= 0, got {position_noise}")
     timestep = _positive("timestep", timestep)
+    if batch_size is not None and (int(batch_size) != batch_size or batch_size < 1):
+        raise ValueError(f"batch_size must be a positive integer, got {batch_size}")
     rng = np.random.default_rng(seed)
     if hand is None:
         points, normals, mask = _as_grasps(grasps, mask)
         n, m, _ = points.shape
+        bs = min(n, int(batch_size or _default_batch()))
         mj_model, settings = build_model(mesh, m, friction=friction, mass=mass,
                                          fingertip_radius=fingertip_radius, squeeze=squeeze,
                                          timestep=timestep, iterations=iterations,
                                          ls_iterations=ls_iterations, condim=condim)
-        state = _initial_state(points, normals, mask, settings, rng, float(position_noise))
+        sq = _squeeze(points, normals, mask, settings, squeeze_mode, bs)
+        state = _initial_state(points, normals, mask, settings, rng, float(position_noise),
+                               forces=sq.forces)
         rot_obj = np.broadcast_to(np.eye(3), (n, 3, 3))
         obj_name = "object"
     else:
@@ -819,13 +1226,21 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
         if fingertip_radius is not None:
             raise ValueError("fingertip_radius applies to fingertip spheres (hand=None) only")
         qpos, wpos, wquat, normals, mask = _as_hand_grasps(grasps, hand, mask)
+        points = getattr(grasps, "points", None)
+        if points is not None:
+            points = np.asarray(points, np.float64).reshape(normals.shape)
+            if not np.all(np.isfinite(points[mask])):
+                raise ValueError("points must be finite where the mask is set")
         n, m = mask.shape
+        bs = min(n, int(batch_size or _default_batch()))
         mj_model, settings = build_hand_model(mesh, hand, friction=friction, mass=mass,
                                               squeeze=squeeze, timestep=timestep,
                                               iterations=iterations,
                                               ls_iterations=ls_iterations, condim=condim)
-        state, rot_obj = _hand_initial_state(mj_model, hand, settings, qpos, wpos, wquat,
-                                             normals, mask, rng, float(position_noise))
+        state, rot_obj, sq = _hand_initial_state(mj_model, hand, settings, qpos, wpos, wquat,
+                                                 normals, mask, rng, float(position_noise),
+                                                 points=points, squeeze_mode=squeeze_mode,
+                                                 batch_size=bs)
         obj_name = HAND_OBJECT
     max_disp = (MAX_DISPLACEMENT_REL * settings["extent"] if max_displacement is None
                 else _positive("max_displacement", max_displacement))
@@ -834,15 +1249,16 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
     state["forces"] = np.einsum("nij,dj->ndi", rot_obj, DIRECTIONS) * (
         disturbance * settings["weight"])
 
+    ramp = min(int(defaults.VALIDATE_SQUEEZE_RAMP_STEPS), int(squeeze_steps))
     mx = mjx.put_model(mj_model)
     d0 = mjx.make_data(mx)
     dtype = d0.qpos.dtype
     obj_body = mj_model.body(obj_name).id
     obj_qadr = int(mj_model.jnt_qposadr[mj_model.joint(obj_name).id])
-    fn = functools.partial(_simulate_batch, mx, d0, obj_body=obj_body, obj_qadr=obj_qadr,
-                           squeeze_steps=int(squeeze_steps), disturb_steps=int(disturb_steps))
+    fn = functools.partial(_batch_program(bs), mx, d0, obj_body=obj_body, obj_qadr=obj_qadr,
+                           squeeze_steps=int(squeeze_steps), disturb_steps=int(disturb_steps),
+                           ramp_steps=ramp)
 
-    bs = n if batch_size is None else max(1, int(batch_size))
     outs = []
     for start in range(0, n, bs):
         chunk = {k: v[start:start + bs] for k, v in state.items()}
@@ -853,6 +1269,8 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
         res = fn({k: jnp.asarray(v, dtype) for k, v in chunk.items()},
                  jnp.asarray(forces, dtype))
         outs.append([np.asarray(x)[:bs - pad] for x in res])
+        if progress is not None:
+            progress(min(start + bs, n), n)
     disp, rot, s_disp, s_rot, finite = (np.concatenate(x) for x in zip(*outs))
     # A simulation that blew up (non-finite state) counts as a failure.
     disp = np.where(finite[:, None], disp, np.inf).astype(np.float64)
@@ -863,13 +1281,63 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
     held = (disp < max_disp) & (rot < max_rotation)
     success = squeezed & np.all(held, axis=1) & np.any(mask, axis=1)
     settings.update(disturbance_ratio=disturbance,
-                    disturbance_force=disturbance * settings["weight"], max_displacement=max_disp, max_rotation=max_rotation,
+                    disturbance_force=disturbance * settings["weight"],
+                    max_displacement=max_disp, max_rotation=max_rotation,
                     squeeze_steps=int(squeeze_steps), disturb_steps=int(disturb_steps),
+                    squeeze_time=int(squeeze_steps) * timestep, squeeze_ramp_steps=ramp,
+                    disturb_time=int(disturb_steps) * timestep,
                     directions=DIRECTIONS.tolist(), position_noise=float(position_noise),
                     seed=int(seed), dtype=str(dtype), num_grasps=n, num_contacts=m,
+                    batch_size=bs, squeeze_mode=squeeze_mode,
                     reference="squeeze: initial pose; disturbance: squeezed pose")
+    if squeeze_mode == "balanced":
+        settings.update(lp_cone=defaults.VALIDATE_LP_CONE,
+                        lp_penalty=float(defaults.VALIDATE_LP_PENALTY),
+                        balance_tol=float(defaults.VALIDATE_LP_BALANCE_TOL))
     if hand is None:
         settings.update(mode="fingertips", start_gap=START_GAP_REL * settings["fingertip_radius"])
     return ValidationResult(success=success, displacement=disp, rotation=rot,
                             squeeze_displacement=s_disp, squeeze_rotation=s_rot, held=held,
-                            settings=settings, wall_time=time.perf_counter() - t0)
+                            settings=settings, wall_time=time.perf_counter() - t0,
+                            squeeze_forces=sq.forces * settings["squeeze_force"],
+                            balanced=np.asarray(sq.balanced, bool),
+                            squeeze_residual=np.asarray(sq.residual, np.float64),
+                            squeeze_margin=np.asarray(sq.margin, np.float64))
+
+
+def protocol_lines(settings: dict) -> list:
+    """The protocol of a result's ``settings`` in words, with its numbers (for printing)."""
+    s = settings
+    mm = 1e3 * float(s["max_displacement"])
+    deg = float(np.degrees(s["max_rotation"]))
+    dt_ms = 1e3 * float(s["timestep"])
+    if s.get("mode") == "hand":
+        fingers = (f"hand {s.get('hand', '?')} (base fixed), joint set-points closed by "
+                   f"tau = sum_i J_i^T f_i")
+    else:
+        fingers = (f"fingertip spheres r {1e3 * float(s['fingertip_radius']):.3g} mm, "
+                   f"set-points f_i / kp past the surface (kp {float(s['kp']):.3g} N/m)")
+    if s.get("squeeze_mode") == "equal":
+        how = "equal: every finger along its normal"
+    else:
+        how = ("balanced: zero net wrench, forces in MuJoCo's friction pyramid (LP)"
+               if s.get("lp_cone") == "mujoco" else
+               f"balanced: zero net wrench, LP on {s.get('lp_cone')}-edge cones")
+    return [
+        f"squeeze ({how}): strongest finger {float(s['squeeze_force']):.3g} N = "
+        f"{float(s['squeeze_ratio']):g} x m g (mass {float(s['mass']):.3g} kg), "
+        f"{int(s['squeeze_steps'])} steps of {dt_ms:g} ms ({float(s['squeeze_time']):g} s, "
+        f"set-points ramped over the first {int(s['squeeze_ramp_steps'])}); {fingers}",
+        f"disturbance: {float(s['disturbance_force']):.3g} N = "
+        f"{float(s['disturbance_ratio']):g} x m g on the centre of mass along +-x, +-y, +-z "
+        f"(object frame), each for {int(s['disturb_steps'])} steps ({float(s['disturb_time']):g}"
+        f" s) from the squeezed state; no gravity otherwise",
+        f"success: the squeeze and each of the 6 disturbances move the centre of mass "
+        f"< {mm:.3g} mm and turn the object < {deg:.3g} deg",
+        f"contacts: MuJoCo {s['cone']} cones, condim {s['condim']}, friction "
+        f"{float(s['friction']):g} (torsional {float(s['friction_torsional']):g}, rolling "
+        f"{float(s['friction_rolling']):g}), solref {_fmt(s['solref'])}, "
+        f"solimp {_fmt(s['solimp'])}, margin {float(s['margin']):g}, gap {float(s['gap']):g}; "
+        f"object: convex hull ({s['hull_vertices']} vertices); Newton "
+        f"{s['solver_iterations']} iterations",
+    ]

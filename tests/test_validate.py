@@ -1,8 +1,16 @@
-"""Tests of gqjax.validate: MJX disturbance simulation of grasps.
+"""Tests of gqjax.validate: the balanced squeeze, calibration grasps, MJX simulation.
 
-The fingertip-sphere simulations share one batch shape (3 grasps x 3
-contacts) and the hand-mode ones another (3 parallel-jaw grasps), so the
-suite compiles the MJX program twice.
+Compiled programs, shared by every test below: the squeeze LP once (its
+inputs are padded to 4 contacts and a batch of 8), and three MJX programs:
+fingertips on the box (3 grasps x 3 contacts: every box simulation, whatever
+its friction, squeeze mode or noise, reuses it), fingertips on a sphere (2
+grasps x 4 contacts) and the parallel jaw on the box (3 grasps).
+
+The calibration tests are textbook grasps whose outcome does not depend on
+any grasp metric: an antipodal pinch of a box holds; the regular-tetrahedron
+grasp of a sphere holds; three contacts on one hemisphere of a sphere fail;
+a pinch whose contacts need more friction than the surface has fails (and
+holds once the friction is raised above the need).
 """
 
 from types import SimpleNamespace
@@ -13,25 +21,30 @@ import pytest
 trimesh = pytest.importorskip("trimesh")
 pytest.importorskip("mujoco.mjx")
 
-from gqjax import validate  # noqa: E402
+from gqjax import defaults, validate  # noqa: E402
 
 EXTENTS = (0.1, 0.06, 0.06)
+HX, HY, HZ = np.asarray(EXTENTS) / 2
+SPHERE_RADIUS = 0.04
 
 
 def _box():
     return trimesh.creation.box(extents=EXTENTS)
 
 
+def _sphere():
+    return trimesh.creation.icosphere(subdivisions=2, radius=SPHERE_RADIUS)
+
+
 def _grasps():
     """(points, normals, mask) of three grasps on the box (inward normals)."""
-    hx, hy, hz = np.asarray(EXTENTS) / 2
     points = np.array([
         # antipodal through the centre of mass (third finger masked off)
-        [[hx, 0, 0], [-hx, 0, 0], [0, 0, 0]],
+        [[HX, 0, 0], [-HX, 0, 0], [0, 0, 0]],
         # every normal along -z: pushes the box away, cannot resist +z
-        [[0.02, 0.02, hz], [-0.02, 0.02, hz], [0, -0.02, hz]],
+        [[0.02, 0.02, HZ], [-0.02, 0.02, HZ], [0, -0.02, HZ]],
         # three fingers: two antipodal on +-y, one on +x
-        [[-0.01, hy, 0], [-0.01, -hy, 0], [hx, 0, 0]],
+        [[-0.01, HY, 0], [-0.01, -HY, 0], [HX, 0, 0]],
     ])
     normals = np.array([
         [[-1, 0, 0], [1, 0, 0], [0, 0, 1]],
@@ -42,57 +55,262 @@ def _grasps():
     return points, normals, mask
 
 
+def _pinches():
+    """Two-finger pinches across x: straight, and tilted so that the line
+    between the contacts leaves the normals at tan(a) = 0.5 and 0.1 -- the
+    friction each needs to be in equilibrium (third finger masked off)."""
+    points = np.array([[[HX, 0, 0], [-HX, 0, 0], [0, 0, 0]],
+                       [[HX, 0, 0.025], [-HX, 0, -0.025], [0, 0, 0]],
+                       [[HX, 0, 0.005], [-HX, 0, -0.005], [0, 0, 0]]])
+    normals = np.array([[[-1, 0, 0], [1, 0, 0], [0, 0, 1]]] * 3, dtype=float)
+    mask = np.array([[1, 1, 0]] * 3, dtype=bool)
+    return points, normals, mask
+
+
+def _sphere_grasps():
+    """(points, normals, mask): the regular tetrahedron, and three contacts at
+    45 degrees latitude on the upper hemisphere (fourth masked off)."""
+    tet = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float) / np.sqrt(3)
+    c, s = np.cos(np.pi / 4), np.sin(np.pi / 4)
+    hemi = np.array([[s * np.cos(a), s * np.sin(a), c] for a in (0, 2 * np.pi / 3, 4 * np.pi / 3)]
+                    + [[0, 0, 1]])
+    points = SPHERE_RADIUS * np.stack([tet, hemi])
+    return points, -points / SPHERE_RADIUS, np.array([[1, 1, 1, 1], [1, 1, 1, 0]], bool)
+
+
 @pytest.fixture(scope="module")
 def result():
     points, normals, mask = _grasps()
     return validate.simulate(_box(), (points, normals), friction=0.5, mask=mask)
 
 
-def test_antipodal_box_grasp_succeeds(result):
-    assert result.success[0]
+@pytest.fixture(scope="module")
+def sphere_result():
+    points, normals, mask = _sphere_grasps()
+    return validate.simulate(_sphere(), (points, normals), friction=0.5, mask=mask)
+
+
+def _in_mjx_pyramid(forces, normals, mu, tol=1e-9):
+    """|f.t1| + |f.t2| <= mu f.n in MJX's contact frame (math.make_frame)."""
+    e = np.asarray(validate.cone_edges(normals, 1.0, "mujoco"))   # n + t1, n - t1, n + t2, ...
+    t1, t2 = e[..., 0, :] - normals, e[..., 2, :] - normals
+    fn = np.einsum("...d,...d", forces, normals)
+    ft = np.abs(np.einsum("...d,...d", forces, t1)) + np.abs(np.einsum("...d,...d", forces, t2))
+    return np.all(ft <= mu * fn + tol) and np.all(fn >= -tol)
+
+
+# --- the balanced squeeze LP --------------------------------------------------
+
+def test_cone_edges_are_mjx_contact_frame():
+    import jax
+    from mujoco.mjx._src import math as mjx_math
+
+    rng = np.random.default_rng(0)
+    n = rng.normal(size=(16, 3))
+    n[:4] = [[1, 0, 0], [0, 1, 0], [0, 0, -1], [0, -0.6, 0.8]]    # both branches of the rule
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    e = np.asarray(validate.cone_edges(n, 0.3, "mujoco"))
+    frame = np.asarray(jax.vmap(mjx_math.make_frame)(n))
+    want = np.stack([n + 0.3 * frame[:, 1], n - 0.3 * frame[:, 1],
+                     n + 0.3 * frame[:, 2], n - 0.3 * frame[:, 2]], axis=1)
+    np.testing.assert_allclose(e, want, atol=1e-12)
+    k8 = np.asarray(validate.cone_edges(n, 0.3, 8))
+    np.testing.assert_allclose(np.linalg.norm(k8 - n[:, None], axis=-1), 0.3, atol=1e-12)
+    np.testing.assert_allclose(np.einsum("nkd,nd->nk", k8, n), 1.0, atol=1e-12)
+
+
+def _scipy_squeeze_lp(points, normals, mask, mu, center, ts):
+    """The same LP, built independently and solved by scipy's HiGHS: optimum
+    of -t + penalty * |net wrench|_1 and the least net wrench alone."""
+    from scipy.optimize import linprog
+
+    e = np.asarray(validate.cone_edges(normals, mu, "mujoco"))       # (m, 4, 3)
+    cols = [np.concatenate([e[i, j], ts * np.cross(points[i] - center, e[i, j])])
+            for i in range(len(points)) if mask[i] for j in range(4)]
+    W = np.array(cols).T                                               # (6, K)
+    K = W.shape[1]
+    # variables: lambda (K), t, s+ (6), s- (6); lambda_j >= t / K
+    A_eq = np.block([[W, np.zeros((6, 1)), np.eye(6), -np.eye(6)],
+                     [np.ones((1, K)), np.zeros((1, 13))]])
+    b_eq = np.r_[np.zeros(6), 1.0]
+    A_ub = np.hstack([-np.eye(K), np.full((K, 1), 1.0 / K), np.zeros((K, 12))])
+    c = np.r_[np.zeros(K), -1.0, np.full(12, defaults.VALIDATE_LP_PENALTY)]
+    full = linprog(c, A_ub=A_ub, b_ub=np.zeros(K), A_eq=A_eq, b_eq=b_eq,
+                   bounds=[(0, None)] * K + [(0, 1)] + [(0, None)] * 12, method="highs")
+    least = linprog(np.r_[np.zeros(K + 1), np.ones(12)], A_eq=A_eq, b_eq=b_eq,
+                    bounds=[(0, None)] * (K + 13), method="highs")
+    return full.fun, least.fun
+
+
+def test_balanced_squeeze_matches_scipy_highs():
+    rng = np.random.default_rng(5)
+    n_grasps, m = 8, 4
+    p = rng.normal(size=(n_grasps, m, 3))
+    p *= 0.05 / np.linalg.norm(p, axis=-1, keepdims=True)
+    nrm = -p / 0.05 + 0.4 * rng.normal(size=p.shape)
+    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+    mask = np.ones((n_grasps, m), bool)
+    mask[:3, 3] = False
+    mu, center, ts = 0.6, np.array([0.001, -0.002, 0.0]), 1 / 0.05
+    sq = validate.balanced_squeeze(p, nrm, mu, mask=mask, center=center, torque_scale=ts)
+    kinds = set()
+    for g in range(n_grasps):
+        want, least = _scipy_squeeze_lp(p[g], nrm[g], mask[g], mu, center, ts)
+        got = -sq.margin[g] + defaults.VALIDATE_LP_PENALTY * sq.residual[g]
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+        assert sq.balanced[g] == (least < 1e-9), g
+        kinds.add(bool(sq.balanced[g]))
+    assert kinds == {True, False}        # both outcomes covered
+    # Forces: in MJX's pyramid, strongest normal component 1, masked zero,
+    # and in equilibrium where balanced.
+    assert _in_mjx_pyramid(sq.forces, nrm, mu)
+    fn = np.einsum("nmd,nmd->nm", sq.forces, nrm)
+    np.testing.assert_allclose(fn.max(axis=1), 1.0, atol=1e-12)
+    assert np.all(sq.forces[~mask] == 0)
+    b = sq.balanced
+    np.testing.assert_allclose(sq.forces[b].sum(axis=1), 0.0, atol=1e-6)
+    np.testing.assert_allclose(np.cross(p[b], sq.forces[b]).sum(axis=1), 0.0, atol=1e-7)
+
+
+def test_balanced_squeeze_of_textbook_grasps():
+    """Antipodal pinch: F along each normal; tetrahedron: all four equal;
+    one hemisphere: no balanced squeeze; tilted pinch: forces along the line
+    between the contacts once the friction exceeds its need (0.5)."""
+    bp, bn, bm = _pinches()
+    sp, sn, sm = _sphere_grasps()
+    p = np.concatenate([bp[:2, :2], np.zeros((2, 2, 3))], 1)      # pad the pinches to 4
+    n = np.concatenate([bn[:2, :2], np.tile([0, 0, 1.0], (2, 2, 1))], 1)
+    m = np.concatenate([bm[:2, :2], np.zeros((2, 2), bool)], 1)
+    p, n, m = np.concatenate([p, sp]), np.concatenate([n, sn]), np.concatenate([m, sm])
+    sq = validate.balanced_squeeze(p, n, 0.6, mask=m)
+    np.testing.assert_array_equal(sq.balanced, [True, True, True, False])
+    np.testing.assert_allclose(sq.forces[0, :2], n[0, :2], atol=1e-9)
+    np.testing.assert_allclose(sq.margin[[0, 2]], 1.0, atol=1e-6)
+    np.testing.assert_allclose(sq.forces[2], n[2], atol=1e-6)
+    chord = p[1, 1] - p[1, 0]
+    np.testing.assert_allclose(np.cross(sq.forces[1, 1], chord), 0.0, atol=1e-9)
+    assert 0 < sq.margin[1] < 0.5
+    assert sq.residual[3] > 0.1
+    low = validate.balanced_squeeze(p, n, 0.4, mask=m)
+    np.testing.assert_array_equal(low.balanced, [True, False, True, False])
+
+
+# --- calibration: the simulator set-up --------------------------------------
+
+def test_calibration_antipodal_pinch_of_box_succeeds(result):
+    assert result.success[0] and result.balanced[0]
     assert np.all(result.held[0])
     # Held within the compliance of the fingers: well under the threshold.
-    assert np.max(result.displacement[0]) < 0.5 * result.settings["max_displacement"]
-    assert np.max(result.rotation[0]) < result.settings["max_rotation"]
-    assert result.squeeze_displacement[0] < 1e-3
+    assert np.max(result.displacement[0]) < 0.1 * result.settings["max_displacement"]
+    assert np.max(result.rotation[0]) < 0.1 * result.settings["max_rotation"]
+    assert result.squeeze_displacement[0] < 1e-4
+    f = result.settings["squeeze_force"]
+    np.testing.assert_allclose(result.squeeze_forces[0, :2], f * _grasps()[1][0, :2], atol=1e-6)
 
+
+def test_calibration_tetrahedron_grasp_of_sphere_succeeds(sphere_result):
+    r = sphere_result
+    assert r.success[0] and r.balanced[0] and np.all(r.held[0])
+    assert np.max(r.displacement[0]) < 0.1 * r.settings["max_displacement"]
+    assert np.max(r.rotation[0]) < 0.1 * r.settings["max_rotation"]
+
+
+def test_calibration_one_hemisphere_grasp_fails(sphere_result):
+    r = sphere_result
+    assert not r.success[1] and not r.balanced[1]
+    # Every finger pushes down: the squeeze itself drives the sphere away
+    # (millimetres in 0.2 s; the tetrahedron's moves it by microns).
+    assert r.squeeze_displacement[1] > 0.1 * r.settings["max_displacement"]
+    assert r.squeeze_displacement[1] > 100 * r.squeeze_displacement[0]
+    # A load along -z (away from all fingers) carries it off.
+    assert r.displacement[1, 5] > 10 * r.settings["max_displacement"]
+
+
+def test_calibration_below_needed_friction_fails():
+    points, normals, mask = _pinches()
+    low = validate.simulate(_box(), (points, normals), friction=0.4, mask=mask)
+    # mu 0.4: the straight pinch and the one needing 0.1 hold; the one
+    # needing 0.5 has no balanced squeeze and slips.
+    np.testing.assert_array_equal(low.balanced, [True, False, True])
+    np.testing.assert_array_equal(low.success, [True, False, True])
+    assert np.max(low.rotation[1]) > low.settings["max_rotation"]
+    # Raised well above its need (0.75: friction to spare for a 1 m g load
+    # along the faces on top of the 0.5 F the squeeze uses), it holds.
+    high = validate.simulate(_box(), (points, normals), friction=0.75, mask=mask)
+    assert high.balanced[1] and high.success[1]
+
+
+# --- the rest of the fingertip mode -----------------------------------------
 
 def test_half_space_grasp_fails(result):
-    assert not result.success[1]
-    # It cannot even survive the squeeze: the box is pushed away along -z.
-    assert result.squeeze_displacement[1] > result.settings["max_displacement"]
+    assert not result.success[1] and not result.balanced[1]
+    # Its own squeeze pushes the box away along -z (millimetres in 0.2 s).
+    assert result.squeeze_displacement[1] > 0.1 * result.settings["max_displacement"]
+    assert result.squeeze_displacement[1] > 100 * result.squeeze_displacement[0]
     # Pushed by a load along -z it is lost; only a +z load pushes it back onto
     # the fingers.
     assert result.displacement[1, 5] > 10 * result.settings["max_displacement"]
     assert np.sum(~result.held[1]) >= 5
 
 
-def test_result_shapes_and_settings(result):
+def test_equal_squeeze_option(result):
+    points, normals, mask = _grasps()
+    eq = validate.simulate(_box(), (points, normals), friction=0.5, mask=mask,
+                           squeeze_mode="equal")
+    assert eq.settings["squeeze_mode"] == "equal"
+    f = eq.settings["squeeze_force"]
+    np.testing.assert_allclose(eq.squeeze_forces, f * normals * mask[..., None])
+    # The 3-finger grasp's equal squeeze leaves F along -x unbalanced (the
+    # balanced one presses the +x finger less): it shifts the box further.
+    np.testing.assert_array_equal(eq.balanced, [True, False, False])
+    assert result.balanced[2] and eq.squeeze_residual[2] > 0.1 > result.squeeze_residual[2]
+    assert eq.squeeze_displacement[2] > 3 * result.squeeze_displacement[2]
+    # The antipodal pinch's balanced squeeze is the equal one: same run.
+    np.testing.assert_allclose(eq.displacement[0], result.displacement[0], atol=1e-9)
+
+
+def test_result_shapes_settings_and_protocol(result):
     assert result.success.shape == (3,)
     assert result.displacement.shape == (3, 6) and result.rotation.shape == (3, 6)
+    assert result.squeeze_forces.shape == (3, 3, 3) and result.balanced.shape == (3,)
     assert np.all(np.isfinite(result.displacement))
     s = result.settings
     assert s["friction"] == 0.5 and s["num_contacts"] == 3 and s["hull_vertices"] == 8
+    assert s["squeeze_mode"] == "balanced" and s["lp_cone"] == "mujoco"
     np.testing.assert_allclose(s["mass"], np.prod(EXTENTS) * validate.DENSITY)
     np.testing.assert_allclose(s["disturbance_force"], s["mass"] * validate.GRAVITY)
     np.testing.assert_allclose(s["squeeze_force"], s["kp"] * s["squeeze_depth"])
+    assert s["margin"] == 0.0 and s["gap"] == 0.0 and s["condim"] == 3
+    lines = validate.protocol_lines(s)
+    text = "\n".join(lines)
+    for needle in ("3 x m g", "1 x m g", "100 steps of 2 ms", "150 steps", "< 10 mm",
+                   "< 10 deg", "pyramidal", "condim 3", "solref 0.004 1",
+                   "solimp 0.99 0.999 0.0005 0.5 2", "margin 0", "balanced"):
+        assert needle in text, needle
 
 
-def test_deterministic_for_fixed_seed_and_object_input(result):
+def test_chunks_progress_and_determinism(result):
+    """Two chunks of the fixture's shape give the fixture's numbers; noise is
+    seeded; a tuple and an object with .points/.normals are the same input."""
     points, normals, mask = _grasps()
     box = _box()
+    calls = []
+    two = validate.simulate(box, SimpleNamespace(points=np.concatenate([points, points]),
+                                                 normals=np.concatenate([normals, normals])),
+                            friction=0.5, mask=np.concatenate([mask, mask]), batch_size=3,
+                            progress=lambda done, total: calls.append((done, total)))
+    assert calls == [(3, 6), (6, 6)]
+    for half in (two.displacement[:3], two.displacement[3:]):
+        np.testing.assert_array_equal(half, result.displacement)
     kw = dict(friction=0.5, mask=mask, position_noise=1e-3)
     a = validate.simulate(box, (points, normals), seed=3, **kw)
     b = validate.simulate(box, SimpleNamespace(points=points, normals=normals), seed=3, **kw)
     c = validate.simulate(box, (points, normals), seed=4, **kw)
     np.testing.assert_array_equal(a.displacement, b.displacement)
-    np.testing.assert_array_equal(a.rotation, b.rotation)
     np.testing.assert_array_equal(a.success, b.success)
     assert not np.array_equal(a.displacement, c.displacement)
-    # Noise-free: the same as the fixture's run.
-    d = validate.simulate(box, SimpleNamespace(points=points, normals=normals), friction=0.5,
-                          mask=mask)
-    np.testing.assert_array_equal(d.displacement, result.displacement)
+    # The squeeze forces are the nominal grasp's, whatever the noise.
+    np.testing.assert_array_equal(a.squeeze_forces, result.squeeze_forces)
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -106,6 +324,8 @@ def test_deterministic_for_fixed_seed_and_object_input(result):
     (dict(mask=np.ones((2, 2), bool)), "mask"),
     (dict(squeeze_steps=0), "squeeze_steps"),
     (dict(condim=5), "condim"),
+    (dict(squeeze_mode="firm"), "squeeze_mode"),
+    (dict(batch_size=0), "batch_size"),
 ])
 def test_bad_input_raises(kwargs, match):
     points, normals, _ = _grasps()
@@ -114,6 +334,11 @@ def test_bad_input_raises(kwargs, match):
     grasps = args.pop("grasps")
     with pytest.raises(ValueError, match=match):
         validate.simulate(_box(), grasps, **args)
+
+
+def test_balanced_squeeze_bad_cone():
+    with pytest.raises(ValueError, match="cone"):
+        validate.balanced_squeeze(np.zeros((1, 2, 3)), np.ones((1, 2, 3)), 0.5, cone=2)
 
 
 # --- hand mode ---------------------------------------------------------------
@@ -160,8 +385,9 @@ def test_hand_parallel_jaw_grasp_holds(hand_result):
         assert np.max(r.rotation[g]) < 0.5 * r.settings["max_rotation"]
         assert r.squeeze_displacement[g] < 1e-3
     # The two placements are congruent (turned about x, the box is square in
-    # y-z): loads along x act alike on both, up to the contact solver.
-    np.testing.assert_allclose(r.displacement[2, [0, 1]], r.displacement[0, [0, 1]], atol=5e-4)
+    # y-z): loads along x act alike on both, up to the contact solver (the
+    # pads touch the box at several points each; measured 1.3 vs 2.0 mm).
+    np.testing.assert_allclose(r.displacement[2, [0, 1]], r.displacement[0, [0, 1]], atol=1e-3)
 
 
 def test_hand_open_hand_fails(hand_result):
@@ -192,9 +418,13 @@ def test_hand_set_points_close_past_the_plan(jaw):
     model, settings = validate.build_hand_model(_box(), jaw, friction=0.5)
     g = _jaw_grasps()
     q, pos, quat, normals, mask = validate._as_hand_grasps(g, jaw, None)
-    state, rot = validate._hand_initial_state(model, jaw, settings, q, pos, quat, normals,
-                                              mask, np.random.default_rng(0), 0.0)
-    # Each pad presses along its normal: both slides close by f / kp = depth.
+    state, rot, squeeze = validate._hand_initial_state(model, jaw, settings, q, pos, quat,
+                                                       normals, mask,
+                                                       np.random.default_rng(0), 0.0)
+    # Antipodal pads: the balanced squeeze presses each along its normal with
+    # F, so tau = F sum_i J_i^T n_i and both slides close by F / kp = depth.
+    np.testing.assert_allclose(squeeze.forces, normals, atol=1e-9)
+    assert np.all(squeeze.balanced)
     np.testing.assert_allclose(state["ctrl"], g.qpos + settings["squeeze_depth"], atol=1e-12)
     assert state["qpos"].shape == (3, 2 + 7)
     np.testing.assert_array_equal(state["qpos"][:, :2], g.qpos)
@@ -205,18 +435,23 @@ def test_hand_set_points_close_past_the_plan(jaw):
     np.testing.assert_allclose(state["qpos"][2, 2:5], rot[2] @ -g.wrist_pos[2], atol=1e-12)
 
 
-def test_hand_deterministic_for_fixed_seed(hand_result, jaw):
-    kw = dict(hand=jaw, friction=0.5, position_noise=1e-3)
-    a = validate.simulate(_box(), _jaw_grasps(), seed=3, **kw)
-    b = validate.simulate(_box(), _jaw_grasps(), seed=3, **kw)
-    c = validate.simulate(_box(), _jaw_grasps(), seed=4, **kw)
-    np.testing.assert_array_equal(a.displacement, b.displacement)
-    np.testing.assert_array_equal(a.rotation, b.rotation)
-    np.testing.assert_array_equal(a.success, b.success)
-    assert not np.array_equal(a.displacement, c.displacement)
+def test_hand_noise_is_seeded(hand_result, jaw):
+    """Position noise moves the object by a seeded draw (host side; the MJX
+    program's determinism is the fingertip tests'), and the simulation sees it."""
+    model, settings = validate.build_hand_model(_box(), jaw, friction=0.5)
+    q, pos, quat, normals, mask = validate._as_hand_grasps(_jaw_grasps(), jaw, None)
+
+    def state(seed):
+        return validate._hand_initial_state(model, jaw, settings, q, pos, quat, normals, mask,
+                                            np.random.default_rng(seed), 1e-3)[0]
+
+    np.testing.assert_array_equal(state(3)["qpos"], state(3)["qpos"])
+    assert not np.array_equal(state(3)["qpos"], state(4)["qpos"])
+    np.testing.assert_array_equal(state(3)["ctrl"], state(4)["ctrl"])      # the plan's
+    a = validate.simulate(_box(), _jaw_grasps(), hand=jaw, friction=0.5, position_noise=1e-3,
+                          seed=3)
+    assert not np.array_equal(a.displacement, hand_result.displacement)
     np.testing.assert_array_equal(a.success, hand_result.success)
-    d = validate.simulate(_box(), _jaw_grasps(), hand=jaw, friction=0.5)
-    np.testing.assert_array_equal(d.displacement, hand_result.displacement)
 
 
 @pytest.mark.parametrize("edit, kwargs, match", [
@@ -261,8 +496,8 @@ def test_hand_wrist_pose_convention_matches_planner(tmp_path):
                         wrist_quat=np.array([[0.9, 0.1, -0.3, 0.2]]),
                         normals=np.array([[[0, -1.0, 0], [0, 1.0, 0]]]))
     q, pos, quat, normals, mask = validate._as_hand_grasps(g, hand, None)
-    state, rot = validate._hand_initial_state(model, hand, settings, q, pos, quat, normals,
-                                              mask, np.random.default_rng(0), 0.0)
+    state, rot, _ = validate._hand_initial_state(model, hand, settings, q, pos, quat, normals,
+                                                 mask, np.random.default_rng(0), 0.0)
     data = mujoco.MjData(model)
     data.qpos[:] = state["qpos"][0]
     mujoco.mj_kinematics(model, data)
@@ -314,3 +549,45 @@ def test_hand_from_xml_text_needs_a_file():
     hand = load_hand(builtin_xml("parallel_jaw"), name="my_jaw")
     with pytest.raises(ValueError, match="MJCF"):
         validate.build_hand_model(_box(), hand, friction=0.5)
+
+
+def test_hand_mode_same_protocol_and_squeeze(hand_result, result):
+    r = hand_result
+    s = r.settings
+    # The same protocol as the fingertip mode: time line, loads, thresholds,
+    # contact parameters and the balanced squeeze.
+    for k in ("squeeze_steps", "disturb_steps", "timestep", "disturbance_ratio",
+              "squeeze_ratio", "max_rotation", "solref", "solimp", "condim", "cone",
+              "squeeze_mode", "lp_cone", "margin", "gap"):
+        assert s[k] == result.settings[k], k
+    # The jaw's pads are antipodal: each presses with F along its normal,
+    # through tau = sum_i J_i^T f_i.
+    f = s["squeeze_force"]
+    g = _jaw_grasps()
+    np.testing.assert_allclose(r.squeeze_forces, f * g.normals, atol=1e-6)
+    assert np.all(r.balanced)
+    assert any("hand parallel_jaw" in line for line in validate.protocol_lines(s))
+
+
+def test_hand_torques_from_balanced_forces(jaw):
+    """tau = F sum_i J_i^T R_o f_i with the LP's forces: a pinch across the
+    jaw tilted by its contact points gets forces along the line between
+    them, so the slide torques are F f_y of each pad."""
+    model, settings = validate.build_hand_model(_box(), jaw, friction=0.8)
+    g = _jaw_grasps()
+    q, pos, quat, normals, mask = validate._as_hand_grasps(g, jaw, None)
+    points = np.array([[[0.0, HY, 0.02], [0.0, -HY, -0.02]]] * 3)
+    points[2] = [[0.0, 0.02, HZ], [0.0, -0.02, -HZ]]
+    state, rot, squeeze = validate._hand_initial_state(model, jaw, settings, q, pos, quat,
+                                                       normals, mask,
+                                                       np.random.default_rng(0), 0.0,
+                                                       points=points)
+    chord = points[:, 1] - points[:, 0]
+    assert np.all(squeeze.balanced)
+    np.testing.assert_allclose(np.cross(squeeze.forces[:, 0], chord), 0.0, atol=1e-9)
+    # The slides move along the hand's y: J^T f is f's y component in the world.
+    fw = np.einsum("nij,nmj->nmi", rot, squeeze.forces)
+    kp = np.asarray(settings["kp"])
+    want = q + settings["squeeze_force"] * np.stack(
+        [-fw[:, 0, 1], fw[:, 1, 1]], axis=1) / kp
+    np.testing.assert_allclose(state["ctrl"], want, atol=1e-9)
