@@ -126,6 +126,14 @@ case "$STAGE" in
     run engine_gpu_big 40 python3 "$R/benchmarks/bench_engine_gpu.py" --only none --big 10000000 \
         --name engine_gpu_big
     ;;
+  u)  # stage g cut to about 4 minutes
+    run gpu_tests 80 python3 -m pytest -q -x -m gpu -p no:cacheprovider "$R/tests/test_engine_gpu.py"
+    run engine_gpu 110 python3 "$R/benchmarks/bench_engine_gpu.py" --only l1_m4_k8 exact_l1_m4 \
+        exact_linf_m5 --sources box --repeats 2 --qhull 8 --pool 8 --cpu-batch 4096 --big 0 \
+        --name engine_gpu
+    run engine_gpu_big 30 python3 "$R/benchmarks/bench_engine_gpu.py" --only none --big 10000000 \
+        --name engine_gpu_big
+    ;;
   H)  # issue 20: every workload, both sources, CPU baselines, the 10^7 batch
     run engine_gpu 540 python3 "$R/benchmarks/bench_engine_gpu.py" --repeats 3 --name engine_gpu
     ;;
