@@ -844,7 +844,7 @@ def cmd_ows(args) -> int:
 
 def cmd_validate(args) -> int:
     try:
-        from gqjax.validate import simulate
+        from gqjax.validate import protocol_lines, simulate
     except ImportError as exc:
         raise CLIError(f"physics validation unavailable: {exc}", EXIT_MISSING) from None
     check_output(args.out, "grasps")
@@ -854,42 +854,73 @@ def cmd_validate(args) -> int:
     friction = float(model_settings(cfg, args)["friction"])
     gs = read_grasps(args.grasps, friction=friction, factor=factor)
     _, off, _ = check_contacts_on_surface(mesh, gs, args.quiet)
+    n = len(gs.points)
+    mask = np.broadcast_to(np.asarray(gs.mask, bool), gs.points.shape[:2])
+    finite = np.isfinite(gs.points).all(-1) & np.isfinite(gs.normals).all(-1)
+    valid = np.all(finite | ~mask, axis=1) & mask.any(axis=1)
+    if not valid.any():
+        raise CLIError("no grasp has finite contacts to simulate", EXIT_INPUT)
     t0 = time.perf_counter()
-    with Progress(1, "MJX simulation (compiles first)", not args.quiet, unit="batch") as bar:
-        res = simulate(mesh, (gs.points, gs.normals), friction=friction, mask=gs.mask)
-        bar(1, 1)
+    with Progress(int(valid.sum()), "MJX simulation (the first chunk compiles)",
+                  not args.quiet) as bar:
+        res = simulate(mesh, (gs.points[valid], gs.normals[valid]), friction=friction,
+                       mask=mask[valid], squeeze_mode=args.squeeze_mode, batch_size=args.batch,
+                       progress=bar)
     dt = time.perf_counter() - t0
-    ok = np.asarray(res.success, bool)
+
+    def full(x, fill):
+        x = np.asarray(x)
+        out = np.full((n,) + x.shape[1:], fill, dtype=np.result_type(x, type(fill)))
+        out[valid] = x
+        return out
+
+    ok = full(res.success, False).astype(bool)
     st = res.settings
-    mm, deg = 1e3 * float(st["max_displacement"]), float(np.degrees(st["max_rotation"]))
+    balanced = full(res.balanced, False).astype(bool)
+    squeezed = ((np.asarray(res.squeeze_displacement) < st["max_displacement"])
+                & (np.asarray(res.squeeze_rotation) < st["max_rotation"]))
     print(f"validated {len(ok)} grasps of {mesh_name} in MJX: {int(ok.sum())} succeeded, "
-          f"{len(ok) - int(ok.sum())} failed ({dt:.1f} s incl. compilation)")
-    print(f"success test: fingertip spheres squeeze with {float(st['squeeze_force']):.3g} N each "
-          f"({float(st['squeeze_ratio']):g} x the object's weight, mass "
-          f"{float(st['mass']):.3g} kg, friction {friction:g}); the squeeze and then each of "
-          f"6 disturbances of {float(st['disturbance_force']):.3g} N "
-          f"({float(st['disturbance_ratio']):g} x weight, along +-x, +-y, +-z) must move the "
-          f"object's centre of mass less than {mm:.3g} mm and turn it less than {deg:.3g} deg")
-    disp = np.asarray(res.displacement, float)
-    rot = np.asarray(res.rotation, float)
-    if len(ok):
-        print(f"worst-direction displacement median {1e3 * np.median(disp.max(axis=1)):.3g} mm, "
-              f"rotation median {np.degrees(np.median(rot.max(axis=1))):.3g} deg; "
-              f"held in all 6 directions: {int(np.asarray(res.held).all(axis=1).sum())}")
+          f"{len(ok) - int(ok.sum())} failed ({dt:.1f} s incl. compilation, "
+          f"chunks of {st['batch_size']})")
+    if not valid.all():
+        print(f"{int((~valid).sum())} grasps with non-finite contacts (or none) were not "
+              f"simulated: counted as failed, NaN displacements")
+    print("protocol (gqjax.validate; success = held through the squeeze and all 6 "
+          "disturbances):")
+    for line in protocol_lines(st):
+        print(f"  {line}")
+    disp = full(res.displacement, np.nan)
+    rot = full(res.rotation, np.nan)
+    nv = int(valid.sum())
+    print(f"squeeze: {int(balanced.sum())} of {nv} in equilibrium (balanced), "
+          f"{nv - int(squeezed.sum())} moved the object past the thresholds")
+    print(f"worst-direction displacement median "
+          f"{1e3 * np.median(np.asarray(res.displacement).max(axis=1)):.3g} mm, rotation median "
+          f"{np.degrees(np.median(np.asarray(res.rotation).max(axis=1))):.3g} deg; "
+          f"held in all 6 directions: {int(np.asarray(res.held).all(axis=1).sum())}")
     print("note: Q > 0 (force closure) says some finger forces resist every wrench; the "
-          "simulation tests this fixed squeeze only, so force-closure grasps can fail it")
+          "simulation tests one squeeze of bounded force against 1 m g loads with MuJoCo's "
+          "contacts, so force-closure grasps can still fail it")
     if args.out:
         from gqjax.grasp_io import GraspSet, save_grasps
 
         extra = {"sim_success": ok.astype(np.int32),
                  "sim_displacement": disp, "sim_rotation": rot,
+                 "sim_squeeze_displacement": full(res.squeeze_displacement, np.nan),
+                 "sim_squeeze_rotation": full(res.squeeze_rotation, np.nan),
+                 "sim_balanced": balanced.astype(np.int32),
                  "off_surface": off.astype(np.int32)}
         meta = dict(gs.meta, units="m", simulation={
             "displacement_units": "m", "rotation_units": "rad",
             "max_displacement_m": float(st["max_displacement"]),
             "max_rotation_rad": float(st["max_rotation"]),
             "squeeze_force_n": float(st["squeeze_force"]),
-            "disturbance_force_n": float(st["disturbance_force"])})
+            "squeeze_mode": st["squeeze_mode"],
+            "disturbance_force_n": float(st["disturbance_force"]),
+            "squeeze_time_s": float(st["squeeze_time"]),
+            "disturb_time_s": float(st["disturb_time"]),
+            "timestep_s": float(st["timestep"]),
+            "protocol": protocol_lines(st)})
         save_grasps(args.out, GraspSet(gs.points, gs.normals, gs.mask, gs.friction,
                                        dict(gs.results, **extra), meta))
         print(f"wrote {args.out}")
@@ -1012,7 +1043,8 @@ EXAMPLES = {
     "plan": ("gqjax plan bottle.stl --hand three_finger --seeds 512 --out plan_report\n"
              "  gqjax plan cylinder --hand contacts --contacts 4"),
     "ows": "gqjax ows mug.obj --grasps grasps.npz --out ows_scored.npz",
-    "validate": "gqjax validate mug.obj scored.npz --out validated.npz",
+    "validate": ("gqjax validate mug.obj scored.npz --out validated.npz\n"
+                 "  gqjax validate box grasps.json --squeeze-mode equal --batch 1024"),
     "common-grasp": "gqjax common-grasp a.stl b.stl c.stl\n  gqjax common-grasp can.stl bottle.stl --vertices 200",
     "bench": "gqjax bench\n  gqjax bench --suite engine --batch 65536",
     "render": "gqjax render mug.obj scored.npz --index 0 --out grasp.png",
@@ -1184,6 +1216,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("validate", cmd_validate, "simulate grasps in MuJoCo MJX under disturbances")
     p.add_argument("mesh", help="mesh file or built-in object")
     p.add_argument("grasps", help="grasp file (.npz, .json, .csv)")
+    p.add_argument("--squeeze-mode", dest="squeeze_mode", choices=["balanced", "equal"],
+                   default="balanced",
+                   help="balanced: contact forces in equilibrium for the grasp (an LP per "
+                        "grasp); equal: every finger the same force along its normal")
+    p.add_argument("--batch", type=_positive_int,
+                   help="grasps per simulated chunk (default: 4096 on a GPU, 32 on CPU)")
     _model_flags(p)
     _unit_flags(p)
     p.add_argument("--out", help="write the grasps with simulation results")

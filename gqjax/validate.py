@@ -1338,6 +1338,6 @@ def protocol_lines(settings: dict) -> list:
         f"{float(s['friction']):g} (torsional {float(s['friction_torsional']):g}, rolling "
         f"{float(s['friction_rolling']):g}), solref {_fmt(s['solref'])}, "
         f"solimp {_fmt(s['solimp'])}, margin {float(s['margin']):g}, gap {float(s['gap']):g}; "
-        f"object: convex hull ({s['hull_vertices']} vertices); Newton "
+        f"object: convex hull ({s['hull_vertices']} vertices); Newton up to "
         f"{s['solver_iterations']} iterations",
     ]

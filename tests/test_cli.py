@@ -480,3 +480,45 @@ def test_grasp_picture_legend_units_and_hand(monkeypatch):
     assert {"contact", "friction cone edges", "contact normal (inward)", "fingertip",
             "hand (wrist)", "weakest force direction"} <= labels
     assert ax.get_xlabel() == "x (m)" and ax.get_zlabel() == "z (m)"
+
+
+def test_validate_states_protocol_and_writes_results(tmp_path, capsys, monkeypatch):
+    """validate prints its protocol (forces in N and m g, time line, thresholds in mm
+    and degrees, MuJoCo contact parameters) and writes per-grasp results. The MJX
+    program is stubbed (its physics is tests/test_validate.py's): the model, the
+    squeeze LP and the settings are the real ones."""
+    from gqjax import validate
+
+    calls = {}
+
+    def program(batch):
+        def run(mx, d0, state, forces, **kw):
+            calls.setdefault("batches", []).append(len(forces))
+            b = len(forces)
+            z = np.zeros((b, 6))
+            return z + 1e-4, z, np.zeros(b), np.zeros(b), np.ones(b, bool)
+        return run
+
+    monkeypatch.setattr(validate, "_batch_program", program)
+    g = _box_grasps(tmp_path / "g.npz")
+    out = tmp_path / "v.npz"
+    rc = cli.main(["validate", "box", str(g), "--out", str(out), "--batch", "8", "--quiet"])
+    text = capsys.readouterr().out
+    assert rc == 0
+    # Row 3 has a NaN contact: not simulated, counted as failed; the other
+    # 15 run in chunks of 8.
+    assert calls["batches"] == [8, 8]
+    for needle in ("validated 16 grasps", "chunks of 8", "1 grasps with non-finite", "3 x m g", "1 x m g",
+                   "100 steps of 2 ms", "150 steps (0.3 s)", "< 8 mm", "< 10 deg",
+                   "pyramidal cones, condim 3", "solref 0.004 1",
+                   "solimp 0.99 0.999 0.0005 0.5 2", "margin 0, gap 0", "balanced:",
+                   "in equilibrium (balanced)"):
+        assert needle in text, needle
+    res = load_grasps(out)
+    assert res.results["sim_success"].shape == (16,) and res.results["sim_success"][3] == 0
+    assert np.all(np.isnan(res.results["sim_displacement"][3]))
+    assert set(np.unique(res.results["sim_balanced"])) <= {0, 1}
+    sim = res.meta["simulation"]
+    assert sim["squeeze_mode"] == "balanced" and len(sim["protocol"]) == 4
+    rc = cli.main(["validate", "box", str(g), "--squeeze-mode", "equal", "--quiet"])
+    assert rc == 0 and "equal: every finger along its normal" in capsys.readouterr().out
