@@ -319,6 +319,19 @@ def test_distinct_grasps_rule():
     assert 0 < DISTINCT_TOL_REL < 1
 
 
+def test_distinct_grasps_clustered_fallback_agrees(monkeypatch):
+    # Above DEDUP_MAX_PAIRS close pairs the greedy grid scan takes over; it
+    # keeps exactly what the pairwise path keeps.
+    rng = np.random.default_rng(0)
+    base = rng.normal(size=(40, 3, 3))
+    pts = base[rng.integers(0, 40, 600)] + 0.02 * rng.normal(size=(600, 3, 3))
+    a = distinct_grasps(pts, tol=0.05)
+    monkeypatch.setattr(CP, "DEDUP_MAX_PAIRS", 0)
+    b = distinct_grasps(pts, tol=0.05)
+    np.testing.assert_array_equal(a, b)
+    assert 40 <= len(a) < 600
+
+
 @pytest.fixture(scope="module")
 def hand_planned():
     """The hand planner on the demo's object, model and shapes.

@@ -709,15 +709,21 @@ def distinct_grasps(points, tol: float, mask=None, max_permutations: int = 720) 
     radius = float(tol) * (1 + defaults.DEDUP_RADIUS_SLACK_REL) + defaults.HOST_TINY
     pairs = cKDTree(cen).query_pairs(r=radius, output_type="ndarray")
     if len(pairs) > DEDUP_MAX_PAIRS:
-        # Heavily clustered input: the greedy scan against the kept set is
-        # cheaper than checking every close pair.
+        # Heavily clustered input (many copies of a few grasps): the greedy
+        # scan against the kept grasps whose centroids lie in the 27 grid
+        # cells (side = the query radius) around the candidate's is cheaper
+        # than checking every close pair; same rule, same result.
+        cell = np.floor(cen / radius).astype(np.int64)
+        offsets = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)]
+        grid: dict = {}
         kept_mask = np.zeros(len(cand), bool)
-        kept_idx: list[int] = []
         for k in range(len(cand)):
-            if kept_idx and np.min(grasp_distance(sub[k], sub[kept_idx], perms)) <= tol:
+            cx, cy, cz = (int(v) for v in cell[k])
+            near = [j for dx, dy, dz in offsets for j in grid.get((cx + dx, cy + dy, cz + dz), ())]
+            if near and np.min(grasp_distance(sub[k], sub[near], perms)) <= tol:
                 continue
             kept_mask[k] = True
-            kept_idx.append(k)
+            grid.setdefault((cx, cy, cz), []).append(k)
         return cand[kept_mask].astype(np.int64)
     dup = np.zeros(len(pairs), bool)
     for s0 in range(0, len(pairs), DEDUP_CHUNK):
