@@ -1,42 +1,53 @@
-"""Benchmark of the differentiable grasp planners against random surface sampling.
+"""Contact planner vs random sampling (and a gradient-free optimiser) at equal compute.
 
-For every object (the five real meshes in ../shared/meshes when present, and
-procedural ones):
+For every object and setup (contacts m, cone), with compilation excluded from
+every timing (each program runs once first):
 
-* contact-level planner (:func:`gqjax.plan.plan_contacts`): planned best and
-  median Q over all seeds, against the best Q that random surface sampling
-  (area-weighted on the device, scored by the batched engine) finds in the
-  SAME wall-clock time, measured in the same run;
-* hand-level planner (:func:`gqjax.plan.plan_hand`) with the built-in
-  three-finger gripper: distinct valid force-closure grasps per second and
-  the median Q over ALL seeds (a seed that is not a valid grasp counts as
-  -inf), against the best VALID grasp of random hand poses (the planner's
-  own initial distribution, scored by the same penalties and engine) and the
-  best random surface contacts (no hand), each in the same wall-clock time;
-* distinct force-closure grasps per second for both planners (rule:
-  :func:`gqjax.plan.distinct_grasps`, contacts matched under permutation,
-  tolerance ``DISTINCT_TOL_REL * size``);
-* a convergence plot (PNG) of the planners' median and best quality over
-  time with the random search's best-so-far beside them.
+* **planner** -- :func:`gqjax.plan.plan_contacts` (default ``method="bundle"``)
+  with ``time_budget``; its wall time ``W`` (certification included) is the
+  compute every baseline gets;
+* **random** -- area-weighted random surface grasps scored by the same engine
+  under the same model (exact cones exactly), drawn in batches for ``W``
+  seconds on the same device;
+* **adam** -- the previous planner (``method="adam"``) for ``W`` seconds
+  (``--no-adam`` skips it);
+* **anneal** -- simulated annealing on the surface (DexGraspNet's optimiser
+  family), from the planner's screened seeds, given as many grasp
+  evaluations as the planner spent (``--no-anneal`` skips it); its chains'
+  best grasps are certified like the planner's.
 
-Compilation is excluded from every timing: each program is run once first
-(all meshes are padded to one face count, and SDF grids share one shape, so
-one compilation serves every object).
+Reported per method: best Q, the median Q of its best S distinct grasps
+(S = the planner's seeds: what ``plan_contacts`` returns by default; for
+random sampling its S best distinct draws), the top-100 median (median of
+the 100 best distinct grasps), the force-closure rate, distinct force-closure grasps per second and distinct grasps per
+second at or above the best random Q.  "Distinct": :func:`gqjax.plan.distinct_grasps`,
+contacts matched under permutation, tolerance ``DISTINCT_TOL_REL`` (0.05) of
+the object size.  Ratios: planned median / best random, planned best / best
+random.
 
-Each planner call is capped (``time_budget``) so the whole run fits
-``--budget`` seconds (default 140 s full, 110 s quick) including compiles.
+Objects: ``blob`` (a procedurally deformed icosphere, 0.1 m, 1280 faces,
+non-convex: volume 0.81 of its hull; the outside-like mesh), the five
+shared meshes (``../shared/meshes``, when present) and built-in objects.
+The torque scale is ``"radius"`` (1 / the object's size about its centre
+of mass), so Q is dimensionless and the object's units do not matter.
+
+The hand planner (three-finger hand vs random hand poses and random
+contacts at equal wall time, as before) runs with ``--no-contacts``
+(``--quick`` for CPU; see ``hand_main``), writing
+results/planner_hand[_quick].json.
 
 Usage:
-  python benchmarks/bench_planner.py --quick      # CPU, < 2 min
-  python benchmarks/bench_planner.py              # full mode (GPU, <= 150 s)
+  python benchmarks/bench_planner.py --quick          # CPU, blob, 3 contacts, ~5 min
+  python benchmarks/bench_planner.py --gpu --budget 140   # device: all objects, 8192 seeds
+  python benchmarks/bench_planner.py --meshes blob,lemon --setups 3:exact,4:8 --time 20
 
-Writes benchmarks/results/planner[_quick].json (and $OUT/ when set) and
-planner_convergence[_quick].png.
+Writes benchmarks/results/planner[_quick|_gpu].json (and $OUT/ when set).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import time
@@ -48,33 +59,469 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import functools  # noqa: E402
-
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from benchmarks.common import RESULTS, environment, write_result  # noqa: E402
 
 import gqjax  # noqa: E402
-from gqjax import hands, surface as surface_lib  # noqa: E402
-from gqjax.plan import DISTINCT_TOL_REL, distinct_grasps, plan_contacts, plan_hand  # noqa: E402
+from gqjax import defaults, hands, surface as surface_lib  # noqa: E402
+from gqjax.plan import (DISTINCT_TOL_REL, ascent, distinct_grasps, local_surface,  # noqa: E402
+                        plan_contacts, plan_hand)
+from gqjax.plan import contact_planner as CP  # noqa: E402
 from gqjax.plan import hand_planner as HP  # noqa: E402
 
 SHARED = ROOT.parent / "shared"
 REAL_MESHES = ("bottle", "can", "cereal", "lemon", "milk")
-PROCEDURAL = ("cylinder", "box", "capsule")
-# Random grasps deduplicated per search (best first): distinct_grasps is a
-# host loop, and only the best few thousand matter for the count.
-MAX_DEDUP = 4096
+BUILTIN = ("cylinder", "box", "capsule")
+# Random draws kept for the distinct counts (best first): distinct_grasps is
+# a host-side scan, and only the best grasps matter for the quality numbers.
+RANDOM_KEEP = 65536
+TOP = 100
+
+
+def blob_mesh(size=0.1, subdivisions=3, seed=0, amplitude=0.3, frequency=3.5):
+    """A non-convex, bunny-sized test object: an icosphere with six random
+    plane waves on its radius, squashed to 1 : 0.75 : 0.6, scaled so its
+    largest extent is ``size`` metres."""
+    import trimesh
+
+    ico = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    v = np.asarray(ico.vertices)
+    rng = np.random.default_rng(seed)
+    r = np.ones(len(v))
+    for _ in range(6):
+        k = rng.normal(size=3) * frequency
+        r += amplitude / 3 * np.sin(v @ k + rng.uniform(0, 2 * np.pi))
+    v = v * r[:, None] * np.array([1.0, 0.75, 0.6])
+    v *= size / np.ptp(v, axis=0).max()
+    return trimesh.Trimesh(v, ico.faces, process=True)
 
 
 def load_object(name):
+    if name == "blob":
+        return blob_mesh()
     if name in surface_lib.BUILTIN_OBJECTS:
         return surface_lib.builtin_object(name)
     return str(SHARED / "meshes" / f"{name}.stl")
 
 
-def _random_eval_fn(m, batch, config):
+# ---------------------------------------------------------------------------
+# Baselines
+# ---------------------------------------------------------------------------
+
+def random_search(pm, model, pen, m, batch, seconds, seed):
+    """Random surface grasps for ``seconds`` (the screen program, value only)."""
+    key = jax.random.PRNGKey(seed)
+    vals, pts, n, n_fc = [], [], 0, 0
+    t0 = time.perf_counter()
+    trace_t, trace_best, best = [], [], -np.inf
+    while True:
+        key, sub = jax.random.split(key)
+        _, v, feas, p, _, _ = ascent.screen(pm.surface, model, pen, sub, n=batch, m=m,
+                                            config=None)
+        v = np.asarray(v, np.float64)
+        v = np.where(np.isfinite(v), v, -np.inf)
+        n += len(v)
+        n_fc += int((v > 0).sum())
+        # keep the best RANDOM_KEEP so far
+        vals.append(v)
+        pts.append(np.asarray(p))
+        if sum(len(a) for a in vals) > 2 * RANDOM_KEEP:
+            V, P = np.concatenate(vals), np.concatenate(pts)
+            o = np.argsort(-V, kind="stable")[:RANDOM_KEEP]
+            vals, pts = [V[o]], [P[o]]
+        best = max(best, float(v.max()))
+        el = time.perf_counter() - t0
+        trace_t.append(el)
+        trace_best.append(best)
+        if el >= seconds:
+            break
+    V, P = np.concatenate(vals), np.concatenate(pts)
+    o = np.argsort(-V, kind="stable")[:RANDOM_KEEP]
+    V, P = V[o], P[o]
+    t1 = time.perf_counter()
+    keep = distinct_grasps(P, CP.DISTINCT_TOL_REL * pm.size, mask=V > 0)
+    dedup = time.perf_counter() - t1
+    return {"values": V[keep], "evaluated": n, "force_closure": n_fc, "time_s": trace_t[-1],
+            "fc_rate": n_fc / n, "dedup_s": dedup, "distinct_fc": int(len(keep)),
+            "distinct_capped": bool(len(V) >= RANDOM_KEEP),
+            "trace_t": trace_t, "trace_best": trace_best}
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def _anneal_step(x, face, J, bestJ, bestp, bestn, bestf, key, sigma, temp, surface, local, model,
+                 pen, *, config):
+    """One Metropolis step of every chain: tangent Gaussian move, local projection."""
+    k1, k2 = jax.random.split(key)
+    pr0, _ = jax.vmap(jax.vmap(
+        lambda f, y: local_surface.project_local(surface, local, f, y, pen.offset)))(face, x)
+    u = x - pr0.point
+    u = u / jnp.maximum(jnp.linalg.norm(u, axis=-1, keepdims=True), 1e-30)
+    z = jax.random.normal(k1, x.shape, x.dtype) * sigma
+    z = z - jnp.sum(z * u, -1, keepdims=True) * u
+    zl = jnp.linalg.norm(z, axis=-1, keepdims=True)
+    lim = local.reach[face][..., None]
+    z = z * jnp.where(zl > lim, lim / jnp.maximum(zl, 1e-30), 1.0)
+    Jt, _, p, n, f, feas, anchor = ascent._objective(x + z, face, surface, local, model, pen,
+                                                       config)[1]
+    ok = jnp.log(jax.random.uniform(k2, J.shape, J.dtype)) < (Jt - J) / temp
+    ok = ok & jnp.isfinite(Jt)
+    w3 = ok[:, None, None]
+    x, face, J = jnp.where(w3, anchor, x), jnp.where(ok[:, None], f, face), jnp.where(ok, Jt, J)
+    better = Jt > bestJ
+    b3 = better[:, None, None]
+    return (x, face, J, jnp.where(better, Jt, bestJ), jnp.where(b3, p, bestp),
+            jnp.where(b3, n, bestn), jnp.where(better[:, None], f, bestf))
+
+
+_objective_jit = jax.jit(ascent._objective, static_argnames=("config",))
+
+
+def anneal(pm, m, model, amodel, pen, local, S, evaluations, seed, config=None):
+    """Simulated annealing of S chains for ``evaluations`` grasp evaluations.
+
+    Start: the planner's kind of fresh seed (best of PLAN_SCREEN random
+    grasps each).  Move: a tangent Gaussian displacement of every contact,
+    sigma annealed geometrically from 0.1 to 0.005 of the size.  Temperature:
+    geometric from 0.1 x the spread (IQR) of the starting objectives to
+    1e-3 of that.  The chains' best grasps are de-duplicated and certified
+    under ``model`` like the planner's.
+    """
+    surf = pm.surface
+    dt = pm.dtype
+    size = pm.size
+    rng = np.random.default_rng(seed)
+    src = ascent.RestartSource(surface=surf, model=amodel, pen=pen, m=m, S=S,
+                               screen_factor=defaults.PLAN_SCREEN, elite_fraction=0.0,
+                               sigma=0.0, reach=np.asarray(local.reach), key=jax.random.PRNGKey(seed),
+                               config=config, size=size, rng=rng)
+    t0 = time.perf_counter()
+    x, f = src.fresh(S)
+    x = jnp.asarray(x, dt)
+    f = jnp.asarray(f, jnp.int32)
+    J, _, p, n, f, _, anchor = _objective_jit(x, f, surf, local, amodel, pen, config=config)[1]
+    x = anchor
+    iters = max(int(evaluations - src.evaluations) // S - 1, 1)
+    J0 = np.asarray(J)
+    J0 = J0[np.isfinite(J0)]
+    spread = float(np.subtract(*np.percentile(J0, [75, 25]))) if len(J0) else 1.0
+    T0 = 0.1 * max(spread, 1e-6)
+    key = jax.random.PRNGKey(seed + 7)
+    bestJ, bestp, bestn, bestf = J, p, n, f
+    for i in range(iters):
+        frac = i / max(iters - 1, 1)
+        sigma = 0.1 * size * (0.05 ** frac)
+        temp = T0 * (1e-3 ** frac)
+        key, sub = jax.random.split(key)
+        x, f, J, bestJ, bestp, bestn, bestf = _anneal_step(
+            x, f, J, bestJ, bestp, bestn, bestf, sub, jnp.asarray(sigma, dt),
+            jnp.asarray(temp, dt), surf, local, amodel, pen, config=config)
+    jax.block_until_ready(bestJ)
+    evals = src.evaluations + S * (iters + 1)
+    bj, bp, bn = np.asarray(bestJ), np.asarray(bestp), np.asarray(bestn)
+    order = np.argsort(-np.where(np.isfinite(bj), bj, -np.inf), kind="stable")
+    keep = order[distinct_grasps(bp[order], CP.DISTINCT_TOL_REL * size)]
+    q = ascent.certify(bp[keep].astype(dt), bn[keep].astype(dt), model, config, 2 * S)
+    return {"values": np.asarray(q.value, np.float64), "time_s": time.perf_counter() - t0,
+            "evaluations": int(evals), "iterations": iters + 1}
+
+
+# ---------------------------------------------------------------------------
+# Summaries
+# ---------------------------------------------------------------------------
+
+def summarize(values, seconds, seeds, q_ref=None, fc_rate=None, extra=None):
+    """Quality numbers of a method's distinct grasps (values sorted or not).
+
+    ``median``: the median of the best ``seeds`` distinct grasps (what a
+    planner with that many seeds returns by default); ``median_all``: of all
+    of them; ``top100_median``: of the best 100.
+    """
+    v = np.sort(np.asarray(values, np.float64))[::-1]
+    v = v[np.isfinite(v)]
+    out = {"n_distinct": int(len(v)), "time_s": float(seconds)}
+    out["best"] = float(v[0]) if len(v) else None
+    out["median"] = float(np.median(v[:seeds])) if len(v) else None
+    out["median_all"] = float(np.median(v)) if len(v) else None
+    out["top100_median"] = float(np.median(v[:TOP])) if len(v) else None
+    fc = int((v > 0).sum())
+    out["distinct_fc"] = fc
+    out["distinct_fc_per_s"] = fc / seconds if seconds > 0 else None
+    out["fc_rate"] = float(fc_rate) if fc_rate is not None else (fc / len(v) if len(v) else None)
+    if q_ref is not None and np.isfinite(q_ref):
+        n_above = int((v >= q_ref).sum())
+        out["distinct_at_or_above_random_best"] = n_above
+        out["distinct_at_or_above_random_best_per_s"] = n_above / seconds
+    if extra:
+        out.update(extra)
+    return out
+
+
+def _ratio(a, b):
+    return float(a / b) if a is not None and b is not None and b > 0 else None
+
+
+def run_setup(name, pm, m, cone, args, plan_kw, seed):
+    """All methods on one object and setup; returns the result row."""
+    model = gqjax.GraspModel.for_mesh(pm.mesh, friction=args.friction, cone=cone,
+                                      center=tuple(pm.center))
+    amodel = ascent.resolve_ascent_model(model, "auto")
+    dt = pm.dtype
+    size = pm.size
+    pen = CP.Penalties(offset=jnp.asarray(defaults.PLAN_OFFSET_REL * size, dt),
+                       min_separation=jnp.asarray(CP.MIN_SEPARATION_REL * size, dt),
+                       separation_weight=jnp.asarray(1.0, dt),
+                       spheres=jnp.zeros((1, 4), dt), boxes=jnp.zeros((1, 2, 3), dt),
+                       forbidden_weight=jnp.asarray(10.0, dt), size=pm.surface.size)
+    local = local_surface.local_faces(pm, defaults.PLAN_LOCAL_FACES,
+                                      offset=defaults.PLAN_OFFSET_REL * size)
+    S = args.seeds
+    row = {"mesh": name, "faces": int(len(pm.mesh.faces)), "size_m": size, "contacts": m,
+           "cone": cone, "ascent_cone": amodel.cone}
+    # -- warm-up (compiles excluded from timings) ------------------------------
+    t_c = time.perf_counter()
+    plan_contacts(pm, m, model, num_seeds=args.seeds, steps=2, key=seed, local_faces=local,
+                  num_results=args.num_results)
+    ascent.screen(pm.surface, model, pen, jax.random.PRNGKey(0), n=args.random_batch, m=m,
+                  config=None)[1].block_until_ready()
+    if not args.no_adam:
+        plan_contacts(pm, m, model, num_seeds=args.seeds, steps=1, key=seed, method="adam")
+    if not args.no_anneal:
+        anneal(pm, m, model, amodel, pen, local, args.seeds, 3 * args.seeds, seed)
+    row["compile_s"] = time.perf_counter() - t_c
+    # -- planner ---------------------------------------------------------------
+    res = plan_contacts(pm, m, model, num_seeds=args.seeds, steps=args.steps, key=seed + 1,
+                        time_budget=args.time, local_faces=local, num_results=args.num_results,
+                        **plan_kw)
+    W = res.wall_time
+    v_plan = np.asarray(res.quality.value, np.float64)
+    feas = np.asarray(res.feasible, bool)
+    rnd = random_search(pm, model, pen, m, args.random_batch, W, seed + 2)
+    rb = float(rnd["values"][0]) if len(rnd["values"]) else None
+    row["random_best"] = rb
+    row["planner"] = summarize(np.where(feas, v_plan, -np.inf), W, S, rb, extra={
+        "evaluations": res.info["evaluations"], "runs": res.info["runs"],
+        "steps_run": res.info["steps_run"], "candidates": res.info["candidates"],
+        "seeds": args.seeds, "infeasible": int((~feas).sum()),
+        "capped_by_num_results": bool(len(v_plan) >= args.num_results),
+        "status_counts": {int(k): int(c) for k, c in zip(*np.unique(
+            np.asarray(res.quality.status), return_counts=True))}})
+    row["random"] = summarize(rnd["values"], rnd["time_s"], S, rb, fc_rate=rnd["fc_rate"], extra={
+        "evaluated": rnd["evaluated"], "force_closure": rnd["force_closure"],
+        "distinct_capped_at": RANDOM_KEEP if rnd["distinct_capped"] else None,
+        "dedup_s": rnd["dedup_s"]})
+    if args.throughput and seed == 0:
+        # Throughput variant: no elite restarts (every run a fresh screened
+        # seed), so runs end in different basins more often.
+        rt = plan_contacts(pm, m, model, num_seeds=args.seeds, steps=args.steps, key=seed + 5,
+                           time_budget=args.time, local_faces=local,
+                           num_results=args.num_results, elite_fraction=0.0)
+        vt = np.where(np.asarray(rt.feasible), np.asarray(rt.quality.value, np.float64), -np.inf)
+        row["planner_no_elites"] = summarize(vt, rt.wall_time, S, rb, extra={
+            "evaluations": rt.info["evaluations"], "runs": rt.info["runs"],
+            "candidates": rt.info["candidates"], "elite_fraction": 0.0,
+            "capped_by_num_results": bool(len(vt) >= args.num_results)})
+    p = row["planner"]
+    row["median_over_random_best"] = _ratio(p["median"], rb)
+    row["best_over_random_best"] = _ratio(p["best"], rb)
+    if not args.no_adam:
+        ra = plan_contacts(pm, m, model, num_seeds=args.seeds, steps=100000, key=seed + 1,
+                           method="adam", time_budget=W)
+        va = np.asarray(ra.quality.value, np.float64)[np.asarray(ra.distinct)]
+        row["adam"] = summarize(va, ra.wall_time, S, rb, extra={
+            "evaluations": ra.info["evaluations"], "steps_run": ra.info["steps_run"]})
+        row["planner_best_over_adam_best"] = _ratio(p["best"], row["adam"]["best"])
+        row["planner_median_over_adam_median"] = _ratio(p["median"], row["adam"]["median"])
+    if not args.no_anneal:
+        sa = anneal(pm, m, model, amodel, pen, local, args.seeds, res.info["evaluations"],
+                    seed + 3)
+        row["anneal"] = summarize(sa["values"], sa["time_s"], S, rb, extra={
+            "evaluations": sa["evaluations"], "iterations": sa["iterations"]})
+        row["planner_best_over_anneal_best"] = _ratio(p["best"], row["anneal"]["best"])
+        row["planner_median_over_anneal_median"] = _ratio(p["median"], row["anneal"]["median"])
+    row["targets"] = {
+        "median_ge_random_best": bool(row["median_over_random_best"] is not None
+                                      and row["median_over_random_best"] >= 1.0),
+        "best_ge_1.5x_random_best": bool(row["best_over_random_best"] is not None
+                                          and row["best_over_random_best"] >= 1.5),
+    }
+    if "anneal" in row:
+        a = row["anneal"]
+        row["targets"]["beats_anneal"] = bool(
+            a["best"] is not None and p["best"] >= a["best"] and p["median"] >= a["median"])
+    return row
+
+
+def print_table(rows, params):
+    print(f"\n{params['device']}  dtype {params['dtype']}  mu={params['friction']}  "
+          f"seeds {params['seeds']}  time per run {params['time']} s")
+    hdr = (f"{'mesh':8s} {'m':>1s} {'cone':>5s} {'W(s)':>5s} | {'best':>6s} {'median':>6s} "
+           f"{'top100':>6s} {'#dist':>5s} {'dFC/s':>7s} | {'rnd best':>8s} {'rnd t100':>8s} "
+           f"{'rnd dFC/s':>9s} | {'med/rb':>6s} {'best/rb':>7s} | {'adam b':>6s} {'adam m':>6s} "
+           f"| {'SA b':>6s} {'SA m':>6s}")
+    print(hdr)
+    print("-" * len(hdr))
+
+    def f(x, w=6, d=4):
+        return format(x, f"{w}.{d}f") if isinstance(x, (int, float)) else " " * (w - 1) + "-"
+
+    for r in rows:
+        p, rd = r["planner"], r["random"]
+        a, s = r.get("adam", {}), r.get("anneal", {})
+        print(f"{r['mesh']:8s} {r['contacts']:1d} {str(r['cone']):>5s} {p['time_s']:5.1f} | "
+              f"{f(p['best'])} {f(p['median'])} {f(p['top100_median'])} {p['n_distinct']:5d} "
+              f"{f(p['distinct_fc_per_s'], 7, 1)} | {f(rd['best'], 8)} {f(rd['top100_median'], 8)} "
+              f"{f(rd['distinct_fc_per_s'], 9, 1)} | {f(r['median_over_random_best'], 6, 2)} "
+              f"{f(r['best_over_random_best'], 7, 2)} | {f(a.get('best'))} {f(a.get('median'))} | "
+              f"{f(s.get('best'))} {f(s.get('median'))}")
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--no-contacts" in argv:
+        return hand_main(argv)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="CPU run: blob, 3 contacts, exact and k=8")
+    ap.add_argument("--gpu", action="store_true",
+                    help="device scale: 8192 seeds, all objects, k=8 (the throughput setup)")
+    ap.add_argument("--meshes", default=None, help="comma list (blob, shared names, built-ins)")
+    ap.add_argument("--setups", default=None,
+                    help="comma list of CONTACTS:CONE, e.g. 3:exact,3:8,4:exact,4:8")
+    ap.add_argument("--friction", type=float, default=0.5)
+    ap.add_argument("--seeds", type=int, default=None)
+    ap.add_argument("--steps", type=int, default=100000,
+                    help="step cap (the time budget normally ends a run)")
+    ap.add_argument("--time", type=float, default=None,
+                    help="planner time budget per object and setup, s (baselines get the "
+                         "planner's wall time)")
+    ap.add_argument("--budget", type=float, default=None,
+                    help="total wall-clock budget, s: --time is derived from it when not "
+                         "given, and objects that no longer fit are skipped")
+    ap.add_argument("--num-results", type=int, default=None,
+                    help="distinct grasps the planner may return (default 4 x seeds; "
+                         "8 x seeds with --gpu)")
+    ap.add_argument("--random-batch", type=int, default=None)
+    ap.add_argument("--no-adam", action="store_true", help="skip the previous (Adam) planner")
+    ap.add_argument("--no-anneal", action="store_true", help="skip simulated annealing")
+    ap.add_argument("--throughput", action="store_true",
+                    help="also run the planner without elite restarts on the first object "
+                         "and setup (distinct grasps/s); on by default with --gpu")
+    ap.add_argument("--name", default=None, help="result name (default planner[_quick|_gpu])")
+    args = ap.parse_args(argv)
+    t_start = time.perf_counter()
+
+    have_shared = (SHARED / "meshes").is_dir()
+    if args.gpu:
+        names = ["blob"] + (list(REAL_MESHES) if have_shared else list(BUILTIN))
+        setups = "3:8"
+        args.seeds = args.seeds or 8192
+        # Room for every distinct grasp found, so the count is not capped.
+        args.num_results = args.num_results or 8 * args.seeds
+        args.no_adam = True
+        args.throughput = True
+    elif args.quick:
+        names = ["blob"]
+        setups = "3:exact,3:8"
+        args.seeds = args.seeds or 64
+    else:
+        names = ["blob"] + (list(REAL_MESHES) if have_shared else []) + list(BUILTIN)
+        setups = "3:exact,3:8,4:exact,4:8"
+        args.seeds = args.seeds or 256
+    if args.meshes:
+        names = args.meshes.split(",")
+    setups = [(int(a), "exact" if b == "exact" else int(b))
+              for a, b in (s.split(":") for s in (args.setups or setups).split(","))]
+    args.num_results = args.num_results or 4 * args.seeds
+    # The planner's screening batch, so random sampling shares its program.
+    args.random_batch = args.random_batch or defaults.PLAN_SCREEN * args.seeds
+    legs = len(names) * len(setups)
+    if args.time is None:
+        if args.budget is not None:
+            # per leg: planner + random (+ adam) of W each, anneal about W, compiles
+            per = 2 + int(not args.no_adam) + int(not args.no_anneal)
+            args.time = max(0.5 * args.budget / (legs * per), 1.0)
+        else:
+            args.time = 20.0 if args.quick else 10.0
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        raw = {n: load_object(n) for n in names}
+        pre0 = {n: surface_lib.prepare_surface(raw[n]) for n in names}
+        # One face count for all objects, so one compilation serves them all.
+        F = max(len(p.face_index) for p in pre0.values())
+        F_pad = int(np.ceil(F / 256) * 256)
+        prepared = {n: surface_lib.prepare_surface(raw[n], pad_faces_to=F_pad) for n in names}
+    env = environment()
+    print(f"{env['device']}: {len(names)} objects x {len(setups)} setups, seeds {args.seeds}, "
+          f"{args.time:.1f} s per planner run", flush=True)
+    tag = "_gpu" if args.gpu else ("_quick" if args.quick else "")
+
+    def result(rows, skipped, partial=False):
+        return {"benchmark": "bench_planner", "mode": tag.strip("_") or "full",
+                "environment": env, "params": params, "results": rows,
+                "skipped_for_budget": skipped, "partial": partial,
+                "total_wall_s": time.perf_counter() - t_start,
+                "command": " ".join([Path(sys.argv[0]).name] + sys.argv[1:])}
+
+    params = {"device": env["device"], "dtype": str(prepared[names[0]].dtype),
+              "friction": args.friction, "seeds": args.seeds, "time": args.time,
+              "steps_cap": args.steps, "num_results": args.num_results,
+              "random_batch": args.random_batch, "setups": [f"{a}:{b}" for a, b in setups],
+              "norm": "l1", "torque_scale": "radius (1 / size about the centre of mass)",
+              "distinct_tol_rel": defaults.DISTINCT_TOL_REL, "faces_padded_to": F_pad,
+              "top": TOP, "random_keep": RANDOM_KEEP,
+              "planner": {k: getattr(defaults, k) for k in dir(defaults)
+                          if k.startswith("PLAN_") and k != "PLAN_BYTES_PER_SEED"},
+              "adam": not args.no_adam, "anneal": not args.no_anneal,
+              "budget_s": args.budget}
+    rows, skipped, cost = [], [], []
+    for i, n in enumerate(names):
+        for j, (m, cone) in enumerate(setups):
+            el = time.perf_counter() - t_start
+            # A setup seen before compiles nothing more: its cost is the
+            # previous run's, compilation excluded (with the first setups'
+            # compilations as the estimate for a new one).
+            seen = (m, cone) in [(r["contacts"], r["cone"]) for r in rows]
+            est = max(cost) if cost else 0.0
+            if not seen and rows:
+                est += max(r["compile_s"] for r in rows)
+            if args.budget is not None and rows and el + est > args.budget:
+                skipped.append(f"{n}:{m}:{cone}")
+                continue
+            t_row = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                row = run_setup(n, prepared[n], m, cone, args, {}, seed=1000 * i + 10 * j)
+            cost.append(time.perf_counter() - t_row - row["compile_s"])
+            rows.append(row)
+            # Written after every row, so a run cut short keeps what it did.
+            write_result(args.name or f"planner{tag}", result(rows, skipped, partial=True))
+            p = row["planner"]
+            print(f"  {n} m={m} {cone}: planner best {p['best']:.4f} median {p['median']:.4f} "
+                  f"| random best {row['random']['best']:.4f} | "
+                  f"med/rb {row['median_over_random_best']} best/rb {row['best_over_random_best']} "
+                  f"({time.perf_counter() - t_start:.0f} s)", flush=True)
+    res = result(rows, skipped)
+    js = write_result(args.name or f"planner{tag}", res)
+    print_table(rows, params)
+    if skipped:
+        print(f"skipped (budget): {', '.join(skipped)}")
+    print(f"wrote {js}; total {res['total_wall_s']:.1f} s")
+    return res
+
+
+
+# ---------------------------------------------------------------------------
+# Hand planner (--no-contacts): the hand part of the previous benchmark,
+# unchanged (three-finger hand vs random hand poses and random contacts at
+# equal wall time; results/planner[_quick].json as before)
+# ---------------------------------------------------------------------------
+
+MAX_DEDUP = 4096
+
+
+def _h_random_eval_fn(m, batch, config):
     """Random contact grasps: area-weighted surface points, smoothed normals."""
     @jax.jit
     def run(surface, model, key):
@@ -86,7 +533,7 @@ def _random_eval_fn(m, batch, config):
     return run
 
 
-def _random_hand_fn(config):
+def _h_random_hand_fn(config):
     """Random hand configurations scored like the planner's output (no gradient)."""
     @jax.jit
     def run(params, surface, grid, ha, mx, d0, model, w):
@@ -98,7 +545,7 @@ def _random_hand_fn(config):
     return run
 
 
-def _search_loop(draw, budget_s, size, keep_points):
+def _h_search_loop(draw, budget_s, size, keep_points):
     """Run ``draw(i) -> (values, ok, points)`` until ``budget_s`` (compiled before)."""
     best, n, n_ok = -np.inf, 0, 0
     trace_t, trace_best, vals, pts_ok = [], [], [], []
@@ -140,24 +587,24 @@ def _search_loop(draw, budget_s, size, keep_points):
     return out
 
 
-def random_search(prepared, model, m, budget_s, seed, run):
+def _h_random_search(prepared, model, m, budget_s, seed, run):
     """Random surface sampling for ``budget_s`` seconds."""
     keys = jax.random.split(jax.random.PRNGKey(seed), 100000)
 
     def draw(i):
         v, fc, pts = run(prepared.surface, model, keys[i])
         return v, fc, pts
-    return _search_loop(draw, budget_s, prepared.size, keep_points=True)
+    return _h_search_loop(draw, budget_s, prepared.size, keep_points=True)
 
 
-def random_hand_search(prepared, hand, model, S, budget_s, seed, run, grid, dt):
+def _h_random_hand_search(prepared, hand, model, S, budget_s, seed, run, grid, dt):
     """Random hand configurations (the planner's initial distribution) for ``budget_s``."""
     from mujoco import mjx
 
     ha = hands.hand_arrays(hand, dt)
     mx = hand.mjx_model
     d0 = mjx.make_data(mx)
-    w = _hand_weights(prepared, dt)
+    w = _h_hand_weights(prepared, dt)
 
     def draw(i):
         pos, quat, u = HP.initial_configurations(prepared, hand, S, seed + i)
@@ -165,10 +612,10 @@ def random_hand_search(prepared, hand, model, S, budget_s, seed, run, grid, dt):
                                quat=jnp.asarray(quat, dt), u=jnp.asarray(u, dt))
         v, valid, fc, pts = run(params, prepared.surface, grid, ha, mx, d0, model, w)
         return v, np.asarray(valid) & np.asarray(fc), pts
-    return _search_loop(draw, budget_s, prepared.size, keep_points=True)
+    return _h_search_loop(draw, budget_s, prepared.size, keep_points=True)
 
 
-def _hand_weights(prepared, dt):
+def _h_hand_weights(prepared, dt):
     size = prepared.size
     return HP.HandWeights(contact=jnp.asarray(1.0, dt), penetration=jnp.asarray(1.0, dt),
                           limits=jnp.asarray(1.0, dt),
@@ -176,7 +623,7 @@ def _hand_weights(prepared, dt):
                           penetration_tol=jnp.asarray(HP.PENETRATION_TOL_REL * size, dt))
 
 
-def summarize_plan(res, size, valid=None):
+def _h_summarize_plan(res, size, valid=None):
     v = np.asarray(res.quality.value, np.float64)
     ok = np.asarray(res.quality.force_closure, bool)
     if valid is not None:
@@ -205,12 +652,13 @@ def summarize_plan(res, size, valid=None):
     }
 
 
-def _ratio(a, b):
+def _h_ratio(a, b):
     return float(a / b) if np.isfinite(a) and np.isfinite(b) and b > 0 else None
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+def hand_main(argv=None):
+    ap = argparse.ArgumentParser(description="hand-planner benchmark (--no-contacts)",
+                                 formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="small CPU run (< 2 min)")
     ap.add_argument("--meshes", default=None, help="comma list (default: all available)")
     ap.add_argument("--contacts", type=int, default=3)
@@ -245,7 +693,7 @@ def main(argv=None):
     elif quick:
         names = ["lemon"] if have_shared else ["cylinder"]
     else:
-        names = (list(REAL_MESHES) if have_shared else []) + list(PROCEDURAL)
+        names = (list(REAL_MESHES) if have_shared else []) + list(BUILTIN)
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
@@ -260,12 +708,12 @@ def main(argv=None):
                                                center=tuple(prepared[n].center)) for n in names}
     hand = hands.three_finger()
     m = args.contacts
-    do_c, do_h = not args.no_contacts, not args.no_hand
+    do_c, do_h = False, True   # contacts: the main benchmark above
     if do_h and m != hand.num_fingertips:
         m = hand.num_fingertips
     dt = prepared[names[0]].dtype
-    run_random = _random_eval_fn(m, batch, None)
-    run_rhand = _random_hand_fn(None)
+    run_random = _h_random_eval_fn(m, batch, None)
+    run_rhand = _h_random_hand_fn(None)
 
     # -- compile everything once (excluded from timings) -----------------------
     t_c = time.perf_counter()
@@ -279,7 +727,7 @@ def main(argv=None):
             grids[n] = prepared[n].sdf_grid(resolution=sdf_res)
         plan_hand(prepared[n0], hand, models[n0], num_seeds=h_seeds, steps=1, key=0,
                   sdf_grid=grids[n0])
-        random_hand_search(prepared[n0], hand, models[n0], batch, 0.0, 0, run_rhand,
+        _h_random_hand_search(prepared[n0], hand, models[n0], batch, 0.0, 0, run_rhand,
                            grids[n0], dt)
     compile_s = time.perf_counter() - t_c
     dev = environment()
@@ -312,10 +760,10 @@ def main(argv=None):
         if do_c:
             res = plan_contacts(pm, m, model, num_seeds=seeds, steps=steps, key=100 + i,
                                 time_budget=cap)
-            s = summarize_plan(res, pm.size)
-            rnd = random_search(pm, model, m, res.wall_time, 200 + i, run_random)
-            s["median_over_random_best"] = _ratio(s["median"], rnd["best"])
-            s["best_over_random_best"] = _ratio(s["best"], rnd["best"])
+            s = _h_summarize_plan(res, pm.size)
+            rnd = _h_random_search(pm, model, m, res.wall_time, 200 + i, run_random)
+            s["median_over_random_best"] = _h_ratio(s["median"], rnd["best"])
+            s["best_over_random_best"] = _h_ratio(s["best"], rnd["best"])
             row["contact"] = s
             row["random_contacts"] = {k: v for k, v in rnd.items() if not k.startswith("trace")}
             tr.update({"contact_t": res.history["time"] - res.history["time"][0],
@@ -327,14 +775,14 @@ def main(argv=None):
         if do_h:
             hres = plan_hand(pm, hand, model, num_seeds=h_seeds, steps=h_steps, key=300 + i,
                              sdf_grid=grids[n], time_budget=cap)
-            hs = summarize_plan(hres, pm.size, valid=hres.valid)
-            rnd_c = random_search(pm, model, m, hres.wall_time, 400 + i, run_random)
-            rnd_h = random_hand_search(pm, hand, model, batch, hres.wall_time, 500 + i,
+            hs = _h_summarize_plan(hres, pm.size, valid=hres.valid)
+            rnd_c = _h_random_search(pm, model, m, hres.wall_time, 400 + i, run_random)
+            rnd_h = _h_random_hand_search(pm, hand, model, batch, hres.wall_time, 500 + i,
                                        run_rhand, grids[n], dt)
             hs["random_contacts_best_same_time"] = rnd_c["best"]
             hs["random_hand_best_same_time"] = rnd_h["best"]
-            hs["median_over_random_hand_best"] = _ratio(hs["median"], rnd_h["best"])
-            hs["median_over_random_contacts_best"] = _ratio(hs["median"], rnd_c["best"])
+            hs["median_over_random_hand_best"] = _h_ratio(hs["median"], rnd_h["best"])
+            hs["median_over_random_contacts_best"] = _h_ratio(hs["median"], rnd_c["best"])
             row["hand"] = hs
             row["random_hand"] = {k: v for k, v in rnd_h.items() if not k.startswith("trace")}
             row["random_contacts_hand_time"] = {k: v for k, v in rnd_c.items()
@@ -356,10 +804,10 @@ def main(argv=None):
 
     tag = "_quick" if quick else ""
     png = RESULTS / f"planner_convergence{tag}.png"
-    plot(traces, png, m)
+    _h_plot(traces, png, m)
     if os.environ.get("OUT"):
         Path(os.environ["OUT"]).mkdir(parents=True, exist_ok=True)
-        plot(traces, Path(os.environ["OUT"]) / png.name, m)
+        _h_plot(traces, Path(os.environ["OUT"]) / png.name, m)
     result = {
         "benchmark": "bench_planner", "mode": "quick" if quick else "full",
         "environment": dev,
@@ -373,15 +821,15 @@ def main(argv=None):
         "results": rows, "skipped_for_budget": skipped, "plot": str(png),
         "total_wall_s": time.perf_counter() - t_start,
     }
-    js = write_result(f"planner{tag}", result)
-    print_table(rows, result)
+    js = write_result(f"planner_hand{tag}", result)
+    _h_print_table(rows, result)
     if skipped:
         print(f"skipped (budget): {', '.join(skipped)}")
     print(f"wrote {js} and {png}; total {result['total_wall_s']:.1f} s")
     return result
 
 
-def plot(traces, path, m):
+def _h_plot(traces, path, m):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -419,12 +867,12 @@ def plot(traces, path, m):
     plt.close(fig)
 
 
-def _f(x, fmt="7.4f"):
+def _h_f(x, fmt="7.4f"):
     return format(x, fmt) if isinstance(x, (int, float)) and x is not None and np.isfinite(x) \
         else format("-", ">" + fmt.split(".")[0])
 
 
-def print_table(rows, result):
+def _h_print_table(rows, result):
     p = result["params"]
     print(f"\ndevice: {result['environment']['device']}  dtype {p['dtype']}  m={p['contacts']} "
           f"mu={p['friction']} cone={p['cone']}  contact {p['seeds']}x{p['steps']}  "
@@ -439,9 +887,9 @@ def print_table(rows, result):
             if "contact" not in r:
                 continue
             c, rnd = r["contact"], r["random_contacts"]
-            print(f"{r['mesh']:9s} {c['time_s']:6.2f} {c['steps_run']:5d} {_f(c['best'])} "
-                  f"{_f(c['median'])} {_f(rnd['best'], '8.4f')} "
-                  f"{_f(c['median_over_random_best'], '7.2f')} {100 * c['fc_fraction']:5.1f} "
+            print(f"{r['mesh']:9s} {c['time_s']:6.2f} {c['steps_run']:5d} {_h_f(c['best'])} "
+                  f"{_h_f(c['median'])} {_h_f(rnd['best'], '8.4f')} "
+                  f"{_h_f(c['median_over_random_best'], '7.2f')} {100 * c['fc_fraction']:5.1f} "
                   f"{c['distinct_per_s']:8.1f} {rnd['distinct_per_s']:8.1f}")
     if any("hand" in r for r in rows):
         print("three-finger hand planner vs random hand poses / random contacts (same wall clock):")
@@ -454,11 +902,11 @@ def print_table(rows, result):
                 continue
             h = r["hand"]
             print(f"{r['mesh']:9s} {h['time_s']:6.2f} {h['steps_run']:5d} "
-                  f"{100 * h['valid_fraction']:6.1f} {_f(h['median'])} "
-                  f"{_f(h['random_hand_best_same_time'], '8.4f')} "
-                  f"{_f(h['random_contacts_best_same_time'], '8.4f')} "
-                  f"{_f(h['median_over_random_hand_best'], '7.2f')} "
-                  f"{_f(h['median_over_random_contacts_best'], '7.2f')} "
+                  f"{100 * h['valid_fraction']:6.1f} {_h_f(h['median'])} "
+                  f"{_h_f(h['random_hand_best_same_time'], '8.4f')} "
+                  f"{_h_f(h['random_contacts_best_same_time'], '8.4f')} "
+                  f"{_h_f(h['median_over_random_hand_best'], '7.2f')} "
+                  f"{_h_f(h['median_over_random_contacts_best'], '7.2f')} "
                   f"{h['distinct_per_s']:8.1f}")
 
 
