@@ -646,8 +646,9 @@ VALIDATE_CPU_FAST_COMPILE_MAX = 16
 # the centre), so a mesh in mm, cm or m plans the same grasps.
 # Faces searched per contact per step (gqjax.plan.local_surface): the K
 # allowed faces nearest the contact's current face.  64 keeps the local
-# projection exact for steps up to r_64 / 2 - delta (about 0.06-0.09 of the
-# size on a 1280-face blob); below that the step is clipped to the reach.
+# projection exact for steps up to r_64 / 2 - delta (0.044-0.13 of the
+# size, median 0.078, on the 1280-face blob of bench_planner); a longer step
+# is clipped to that reach.
 PLAN_LOCAL_FACES = 64
 # Floor of that per-contact reach: on very dense meshes the exact reach
 # would stall the ascent, so steps up to this are allowed (the contact then
@@ -683,11 +684,14 @@ PLAN_SCREEN = 4
 # Restarts: this fraction starts from a perturbed elite (a grasp among the
 # best PLAN_ELITE_TOP_FRACTION of the runs finished or under way), the rest
 # from fresh screened seeds.  The perturbation is a tangent Gaussian of
-# PLAN_ELITE_SIGMA_REL per contact (clipped to the local reach).  Measured on
-# a deformed icosphere (exact L1, mu 0.5, 3 contacts, 64 seeds, 20 s CPU):
-# fractions 0 / 0.5 / 0.8 gave a top-64 distinct median of 1.02 / 1.27 / 1.24
-# times the best random grasp of the same time, and 39 / 137 / 186 distinct
-# grasps above it; sigma 0.05 / 0.1 / 0.2 at 0.5 gave 1.11 / 1.27 / 1.21.
+# PLAN_ELITE_SIGMA_REL per contact (clipped to the local reach).  Measured
+# with this code's prototype on the bench_planner blob (exact L1, mu 0.5, 3
+# contacts, 64 seeds, one 20 s CPU run each, under varying load): fractions
+# 0 / 0.5 / 0.8 gave a top-64 distinct median of 1.02 / 1.27 / 1.24 times
+# the best random grasp of the same time, and 39 / 137 / 186 distinct grasps
+# above it; sigma 0.05 / 0.1 / 0.2 at 0.5 gave 1.11 / 1.27 / 1.21.  Narrowing
+# the parents and sigma over the budget, or moving one contact at a time,
+# changed nothing beyond the run-to-run spread (3 seeds x 300 steps each).
 PLAN_ELITE_FRACTION = 0.8
 PLAN_ELITE_TOP_FRACTION = 0.125
 PLAN_ELITE_SIGMA_REL = 0.1

@@ -5,12 +5,15 @@ minimum over the wrench space's facets; the engine's envelope-theorem
 gradient is the gradient of the weakest facet only, so a step along it
 raises that facet and lowers a neighbour, and the iterate zigzags across the
 kink where the two are equal.  Measured on a deformed icosphere (exact L1,
-mu 0.5, 3 contacts, 64 seeds): a monotone trust-region ascent along the
-gradient ends with 95% of the seeds' step radius collapsed to ~1e-6 of the
-size after 40 steps (median Q 0.022), where random perturbations still
-improve only 20-25% of those seeds, i.e. they sit on kinks of their local
-maximum.  Adam (the previous planner) keeps moving through the kinks on its
-momentum but oscillates there instead of converging.
+mu 0.5, 3 contacts, 64 random seeds): a monotone trust-region ascent along
+the gradient collapsed its step radius on 95% of the seeds within 40 steps
+(median Q 0.022); along the bundle direction below, the median reached 0.045
+in 40 steps and 0.060 in 80 (8-10 gradients kept), and of the seeds it then
+stalls, 16 random perturbations per seed (radii 0.003-0.1 of the size)
+improve only 20-25% by more than 0.1%: the rest are local maxima, far below
+the best grasps (about 0.2), so restarts decide the rest.  Adam (the
+previous planner) moves through the kinks on momentum but oscillates there
+instead of converging.
 
 What this module does, per seed, all seeds in one compiled step:
 
