@@ -18,11 +18,22 @@ their minimisers satisfy the constraints exactly, which squared penalties
 never do.  Faces marked forbidden are excluded from the projection itself (a
 hard constraint).
 
-The ascent is projected: optax's Adam (cosine-decayed learning rate) updates
-``x`` in units of the object size, then ``x`` is reset onto the offset
-surface.  The
-best iterate of each seed (by ``J``) is kept, and the result reports the
-engine's quality evaluated at exactly the returned contacts.
+Two ascents of J (``plan_contacts(method=...)``):
+
+* ``"bundle"`` (default): :mod:`gqjax.plan.ascent` -- a monotone trust-region
+  ascent along the minimum-norm point of a bundle of gradients, contacts
+  projected onto the faces near their current face
+  (:mod:`gqjax.plan.local_surface`), stalled seeds restarted; the result is
+  the best distinct grasps of all runs, certified under the caller's model.
+* ``"adam"`` (the previous planner, kept for comparison): projected ascent,
+  optax's Adam (cosine-decayed learning rate) updates ``x`` in units of the
+  object size, then ``x`` is reset onto the offset surface (global
+  projection).  The best iterate of each seed (by ``J``) is kept, and the
+  result reports the engine's quality evaluated at exactly the returned
+  contacts.
+
+This module holds the shared parts (penalties, zones, distinct grasps, the
+result type) and the Adam loop.
 """
 
 from __future__ import annotations
