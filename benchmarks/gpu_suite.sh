@@ -134,6 +134,12 @@ case "$STAGE" in
     run engine_gpu_big 30 python3 "$R/benchmarks/bench_engine_gpu.py" --only none --big 10000000 \
         --name engine_gpu_big
     ;;
+  m)  # the least: GPU-vs-CPU tests and two workloads (about 3 minutes)
+    run gpu_tests 60 python3 -m pytest -q -x -m gpu -p no:cacheprovider "$R/tests/test_engine_gpu.py"
+    run engine_gpu 60 python3 "$R/benchmarks/bench_engine_gpu.py" --only l1_m4_k8 exact_l1_m4 \
+        --sources box --repeats 1 --qhull 4 --pool 4 --cpu-batch 2048 --big 0 --layouts soa \
+        --name engine_gpu
+    ;;
   H)  # issue 20: every workload, both sources, CPU baselines, the 10^7 batch
     run engine_gpu 540 python3 "$R/benchmarks/bench_engine_gpu.py" --repeats 3 --name engine_gpu
     ;;
