@@ -75,8 +75,9 @@ SHARED = ROOT.parent / "shared"
 REAL_MESHES = ("bottle", "can", "cereal", "lemon", "milk")
 BUILTIN = ("cylinder", "box", "capsule")
 # Random draws kept for the distinct counts (best first): distinct_grasps is
-# a host-side scan, and only the best grasps matter for the quality numbers.
-RANDOM_KEEP = 65536
+# a host-side scan, and only the best grasps matter for the quality numbers
+# (the JSON says when the count was capped by it).
+RANDOM_KEEP = 16384
 TOP = 100
 
 
@@ -113,12 +114,15 @@ def load_object(name):
 def random_search(pm, model, pen, m, batch, seconds, seed):
     """Random surface grasps for ``seconds`` (the screen program, value only)."""
     key = jax.random.PRNGKey(seed)
+    # Committed like the planner's arguments, so the planner's compiled
+    # screening program serves (see gqjax.plan.contact_planner.commit).
+    surf, model, pen = CP.commit((pm.surface, model, pen))
     vals, pts, n, n_fc = [], [], 0, 0
     t0 = time.perf_counter()
     trace_t, trace_best, best = [], [], -np.inf
     while True:
         key, sub = jax.random.split(key)
-        _, v, feas, p, _, _ = ascent.screen(pm.surface, model, pen, sub, n=batch, m=m,
+        _, v, feas, p, _, _ = ascent.screen(surf, model, pen, CP.commit(sub), n=batch, m=m,
                                             config=None)
         v = np.asarray(v, np.float64)
         v = np.where(np.isfinite(v), v, -np.inf)
@@ -283,8 +287,7 @@ def run_setup(name, pm, m, cone, args, plan_kw, seed):
     t_c = time.perf_counter()
     plan_contacts(pm, m, model, num_seeds=args.seeds, steps=2, key=seed, local_faces=local,
                   num_results=args.num_results)
-    ascent.screen(pm.surface, model, pen, jax.random.PRNGKey(0), n=args.random_batch, m=m,
-                  config=None)[1].block_until_ready()
+    random_search(pm, model, pen, m, args.random_batch, 0.0, seed)
     if not args.no_adam:
         plan_contacts(pm, m, model, num_seeds=args.seeds, steps=1, key=seed, method="adam")
     if not args.no_anneal:

@@ -332,6 +332,21 @@ def test_distinct_grasps_clustered_fallback_agrees(monkeypatch):
     assert 40 <= len(a) < 600
 
 
+def test_collapse_copies_drops_only_copies():
+    rng = np.random.default_rng(2)
+    base = rng.normal(size=(30, 3, 3))
+    pts = base[rng.integers(0, 30, 300)] + 1e-4 * rng.normal(size=(300, 3, 3))
+    pts[1] = pts[0][[2, 0, 1]]                                   # a permutation is a copy
+    keep = A.collapse_copies(pts, tol=0.05)
+    assert 1 not in keep and 0 in keep and (np.diff(keep) > 0).all()
+    dropped = np.setdiff1d(np.arange(len(pts)), keep)
+    for i in dropped:                                            # each within tol of an earlier one
+        assert grasp_distance(pts[i], pts[:i]).min() <= 0.05
+    # The greedy rule on what is left gives a pairwise-distinct set as large
+    # as on everything here.
+    assert len(distinct_grasps(pts[keep], 0.05)) == len(distinct_grasps(pts, 0.05))
+
+
 @pytest.fixture(scope="module")
 def hand_planned():
     """The hand planner on the demo's object, model and shapes.

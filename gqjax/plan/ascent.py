@@ -46,8 +46,9 @@ What this module does, per seed, all seeds in one compiled step:
   caller's model.
 
 The result (:func:`gqjax.plan.plan_contacts`) is the best distinct grasps of
-all runs, ranked by the ascent objective, de-duplicated
-(:func:`gqjax.plan.distinct_grasps`, ``defaults.DISTINCT_TOL_REL`` of the
+all runs, ranked by the ascent objective, de-duplicated (copies in the same
+grid cells dropped first, :func:`collapse_copies`; then
+:func:`gqjax.plan.distinct_grasps`, ``defaults.DISTINCT_TOL_REL`` of the
 size), certified by the engine under the caller's model and config, and
 sorted by that certified value (feasible first).
 """
@@ -487,6 +488,37 @@ def resolve_ascent_model(model, ascent_model):
     raise ValueError(f"ascent_model must be 'auto', None or a GraspModel, got {ascent_model!r}")
 
 
+def collapse_copies(points, tol):
+    """Indices of the grasps (in the given order) left after dropping copies.
+
+    A grasp whose contacts, sorted, fall into the same cells of a grid of side
+    ``tol / sqrt(3)`` as those of an earlier grasp is within ``tol`` of it in
+    every contact (a copy under :func:`gqjax.plan.distinct_grasps`' rule), and
+    is dropped.  Restarts from elites often climb back to the same maximum,
+    and these clusters of copies would otherwise make the exact greedy rule
+    quadratic; what is left then goes through that rule, so the final set is
+    still pairwise more than ``tol`` apart.
+
+    Args:
+      points: (N, m, 3), best first.
+      tol: the distinct-grasp tolerance (absolute).
+    Returns:
+      (K,) increasing indices of the first grasp of each cell key.
+    """
+    p = np.asarray(points, np.float64)
+    N = len(p)
+    if N == 0:
+        return np.zeros(0, np.int64)
+    side = float(tol) / np.sqrt(3.0) * (1.0 - 1e-9)
+    q = np.floor(p / side).astype(np.int64)
+    q -= q.reshape(-1, 3).min(axis=0)
+    base = int(q.max()) + 1
+    code = (q[..., 0] * base + q[..., 1]) * base + q[..., 2]        # (N, m), one per contact
+    code = np.sort(code, axis=1)                                     # contact order irrelevant
+    _, first = np.unique(code, axis=0, return_index=True)
+    return np.sort(first).astype(np.int64)
+
+
 def certify(points, normals, model, config, rows: int):
     """The engine's quality of ``points``/``normals`` (N <= rows), padded to ``rows``.
 
@@ -499,7 +531,9 @@ def certify(points, normals, model, config, rows: int):
         points = np.concatenate([points, np.repeat(points[:1], pad, 0)])
         normals = np.concatenate([normals, np.repeat(normals[:1], pad, 0)])
     q = ferrari_canny(jnp.asarray(points), jnp.asarray(normals), model, config=config)
-    return jax.tree_util.tree_map(lambda a: a[:N], q)
+    # Sliced on the host: an eager slice of a device array compiles a small
+    # program for every new length.
+    return jax.tree_util.tree_map(lambda a: np.asarray(a)[:N], q)
 
 
 def plan(prepared, m, model, pen, *, num_seeds, steps, key, config, time_budget, restarts,
@@ -525,25 +559,26 @@ def plan(prepared, m, model, pen, *, num_seeds, steps, key, config, time_budget,
     # keep the best distinct ones, certify them under the caller's model.
     tol = CP.DISTINCT_TOL_REL * prepared.size
     order = CP.sort_order(cand["objective"], cand["feasible"])
+    order = order[collapse_copies(cand["point"][order], tol)]
     keep = order[CP.distinct_grasps(cand["point"][order], tol)][:int(num_results)]
     n = len(keep)
     pts = np.concatenate([cand["point"][keep], cand["start_point"][keep]]).astype(dt)
     nrm = np.concatenate([cand["normal"][keep], cand["start_normal"][keep]]).astype(dt)
-    q_all = certify(pts, nrm, model, config, 2 * int(num_results))
+    q_all = certify(pts, nrm, model, config, 2 * int(num_results))          # numpy leaves
     q = jax.tree_util.tree_map(lambda a: a[:n], q_all)
     q0 = q_all.value[n:]
     final = CP.sort_order(q.value, cand["feasible"][keep])
     rows = keep[final]
-    fj = jnp.asarray(final)
     info = dict(stats, method="bundle", distinct_tol=tol, candidates=int(len(order)),
                 ascent_model=amodel, local_faces=int(local.candidates.shape[1]))
     faces = np.asarray(prepared.face_index)[cand["face"][rows]]
     return CP.PlanResult(
         points=jnp.asarray(cand["point"][rows], dt), normals=jnp.asarray(cand["normal"][rows], dt),
-        quality=CP.tree_take(q, fj), objective=jnp.asarray(cand["objective"][rows], dt),
+        quality=jax.tree_util.tree_map(lambda a: jnp.asarray(a[final]), q),
+        objective=jnp.asarray(cand["objective"][rows], dt),
         feasible=jnp.asarray(cand["feasible"][rows]), faces=jnp.asarray(faces),
         anchors=jnp.asarray(cand["anchor"][rows], dt),
         initial_points=jnp.asarray(cand["start_point"][rows], dt),
         initial_normals=jnp.asarray(cand["start_normal"][rows], dt),
-        initial_quality=q0[fj], history=history, order=np.asarray(rows),
+        initial_quality=jnp.asarray(q0[final]), history=history, order=np.asarray(rows),
         wall_time=time.perf_counter() - t0, distinct=np.ones(n, bool), info=info)
