@@ -702,3 +702,8 @@ PLAN_ELITE_SIGMA_REL = 0.1
 # random draw: 2845 us vs 321 us per grasp on the 2-core box), with a rank
 # correlation of 0.967 between the two values.
 PLAN_SURROGATE_EDGES = 8
+# Hand mode: singular values of a fingertip's position Jacobian (over the
+# planned joints) below this fraction of its largest span no direction the
+# joints can push the tip along; the balanced squeeze keeps the tip's force
+# out of the rest (null(J^T)).
+VALIDATE_JACOBIAN_RANK_RTOL = 1e-6

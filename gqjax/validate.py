@@ -315,19 +315,26 @@ def _lp_ipm(A, b, c, iters, stop):
     return best[0], merit(*best)
 
 
-def _squeeze_lp(points, normals, mask, friction, center, torque_scale, *, cone, iters, stop,
-                penalty):
+def _squeeze_lp(points, normals, mask, friction, blocked, center, torque_scale, *, cone, iters,
+                stop, penalty):
     """The balanced-squeeze LP of ONE grasp (see :func:`balanced_squeeze`).
 
-    Standard form, variables ``x = [nu (m k), t, s+ (6), s- (6)] >= 0``, edge
-    weights ``lambda = t / K + nu`` on the K active edges:
+    Standard form, variables ``x = [nu (m k), t, s+ (6 + 3m), s- (6 + 3m)] >= 0``,
+    edge weights ``lambda = t / K + nu`` on the K active edges:
 
       min  -t + penalty * sum(s+ + s-)
       s.t. G nu + t mean_active(G) + s+ - s- = 0   (net wrench, 6 rows)
+           B nu + t mean_active(B) + s+ - s- = 0   (blocked directions, 3m rows)
            sum(nu) + t = 1                         (unit total normal force)
 
-    ``G`` holds the edge wrenches ``[e, s (p - c) x e]``. Masked contacts'
-    columns are zero with cost 1 (driven to 0).
+    ``G`` holds the edge wrenches ``[e, s (p - c) x e]``, ``B`` the edges'
+    components along each contact's blocked directions (``blocked`` (m, 3, 3)
+    rows; zero rows block nothing). Masked contacts' columns are zero with
+    cost 1 (driven to 0).
+
+    Returns ``(forces (m, 3), residual (), t (), weights (m, k))``: the forces
+    with their blocked components removed (what is applied) and their L1 net
+    wrench per unit total normal force.
     """
     m = points.shape[0]
     dt = points.dtype
@@ -336,31 +343,42 @@ def _squeeze_lp(points, normals, mask, friction, center, torque_scale, *, cone, 
     tq = torque_scale * jnp.cross((points - center)[:, None, :], e)
     act = jnp.repeat(mask[:, None], k, axis=1).reshape(m * k)
     w = (jnp.concatenate([e, tq], -1).reshape(m * k, 6)) * act[:, None]
+    # Blocked rows: contact i's edges dotted with its 3 blocked directions.
+    bl = jnp.einsum("ird,ikd->irk", blocked, e)                    # (m, 3, k)
+    bl = (bl[:, :, None, :] * jnp.eye(m, dtype=dt)[:, None, :, None]).reshape(3 * m, m * k)
+    bl = bl * act[None]                                           # row (i, r), column (j, k)
+    rows = jnp.concatenate([w.T, bl], axis=0)                      # (6 + 3m, m k)
+    nr = rows.shape[0]
     na = jnp.maximum(jnp.sum(act), 1)
     nv = m * k
-    eye = jnp.eye(6, dtype=dt)
+    eye = jnp.eye(nr, dtype=dt)
     A = jnp.concatenate([
-        jnp.concatenate([w.T, (jnp.sum(w, 0) / na)[:, None], eye, -eye], axis=1),
-        jnp.concatenate([act.astype(dt), jnp.ones(1, dt), jnp.zeros(12, dt)])[None]], axis=0)
-    b = jnp.zeros(7, dt).at[6].set(1.0)
+        jnp.concatenate([rows, (jnp.sum(rows, 1) / na)[:, None], eye, -eye], axis=1),
+        jnp.concatenate([act.astype(dt), jnp.ones(1, dt), jnp.zeros(2 * nr, dt)])[None]],
+        axis=0)
+    b = jnp.zeros(nr + 1, dt).at[nr].set(1.0)
     c = jnp.concatenate([jnp.where(act, 0.0, 1.0).astype(dt), -jnp.ones(1, dt),
-                         jnp.full(12, penalty, dt)])
+                         jnp.full(2 * nr, penalty, dt)])
     x, _ = _lp_ipm(A, b, c, iters, stop)
     x = jnp.maximum(x, 0.0)
     t = jnp.clip(x[nv], 0.0, 1.0)
     lam = jnp.where(act, x[:nv] + t / na, 0.0)
     lam = lam / jnp.maximum(jnp.sum(lam), 1e-300)
-    residual = jnp.sum(jnp.abs(w.T @ lam))
     forces = jnp.einsum("mk,mkd->md", lam.reshape(m, k), e)
-    return forces, residual, t, lam.reshape(m, k)
+    forces = forces - jnp.einsum("mrd,mr->md", blocked, jnp.einsum("mrd,md->mr", blocked, forces))
+    forces = jnp.where(mask[:, None], forces, 0.0)
+    net = jnp.concatenate([jnp.sum(forces, 0),
+                           torque_scale * jnp.sum(jnp.cross(points - center, forces), 0)])
+    total = jnp.maximum(jnp.sum(forces * normals), 1e-300)
+    return forces, jnp.sum(jnp.abs(net)) / total, t, lam.reshape(m, k)
 
 
 @functools.partial(jax.jit, static_argnames=("cone", "iters", "stop", "penalty"))
-def _squeeze_lp_batch(points, normals, mask, friction, center, torque_scale, *, cone, iters,
-                      stop, penalty):
+def _squeeze_lp_batch(points, normals, mask, friction, blocked, center, torque_scale, *, cone,
+                      iters, stop, penalty):
     fn = functools.partial(_squeeze_lp, cone=cone, iters=iters, stop=stop, penalty=penalty)
-    return jax.vmap(fn, in_axes=(0, 0, 0, 0, None, None))(points, normals, mask, friction,
-                                                          center, torque_scale)
+    return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, None, None))(points, normals, mask, friction,
+                                                             blocked, center, torque_scale)
 
 
 def _net_residual(points, normals, mask, forces, center, torque_scale):
@@ -373,7 +391,7 @@ def _net_residual(points, normals, mask, forces, center, torque_scale):
 
 def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
                      torque_scale: Optional[float] = None, cone=defaults.VALIDATE_LP_CONE,
-                     cone_fraction: Optional[float] = None,
+                     cone_fraction: Optional[float] = None, blocked=None,
                      batch_size: Optional[int] = None) -> SqueezeForces:
     """Contact forces in equilibrium for each grasp: a small LP per grasp, batched.
 
@@ -389,7 +407,7 @@ def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
     ``t``. The forces are ``f_i = sum_j lambda_ij e_ij`` scaled so that the
     strongest finger's normal component is 1.
 
-    The LP (7 rows, ``m K + 13`` columns, :func:`_squeeze_lp`) is solved by
+    The LP (7 + 3m rows, ``m K + 13 + 6m`` columns, :func:`_squeeze_lp`) is solved by
     a batched interior-point method in JAX, float64 (on any device); tests
     check it against scipy's HiGHS.
 
@@ -407,6 +425,12 @@ def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
         (default 1 for ``"mujoco"``; ``defaults.VALIDATE_LP_CONE_FRACTION``
         = 1/sqrt(2) for k edges, a circle inside MuJoCo's pyramid in any
         frame).
+      blocked: optional (N, m, r, 3), r <= 3: directions each contact force
+        may not have (orthonormal rows, or zero rows for none), e.g. the
+        directions a hand's finger joints cannot push its tip along
+        (``null(J_i^T)``); the forces are kept out of them (exactly when
+        possible, else at the LP's penalty) and any remainder is removed
+        before the residual is measured.
       batch_size: grasps per compiled call (default all).
 
     Returns:
@@ -436,6 +460,12 @@ def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
     # Canonical shapes, so that few programs serve every call: contacts
     # padded (masked) to a multiple of 4, the batch to a power of two >= 8.
     mp = 4 * -(-m // 4)
+    bl = np.zeros((n, mp, 3, 3))
+    if blocked is not None:
+        blk = np.asarray(blocked, np.float64)
+        if blk.ndim != 4 or blk.shape[:2] != (n, m) or blk.shape[2] > 3 or blk.shape[3] != 3:
+            raise ValueError(f"blocked must have shape ({n}, {m}, r <= 3, 3), got {blk.shape}")
+        bl[:, :m, :blk.shape[2]] = np.where(mask[:, :, None, None], blk, 0.0)
     grow = ((0, 0), (0, mp - m), (0, 0))
     points_lp = np.pad(points, grow)
     normals_lp = np.pad(normals, grow)
@@ -448,7 +478,7 @@ def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
     outs = []
     with _float64():
         for lo in range(0, n, bs):
-            sl = [a[lo:lo + bs] for a in (points_lp, normals_lp, mask_lp, mu)]
+            sl = [a[lo:lo + bs] for a in (points_lp, normals_lp, mask_lp, mu, bl)]
             pad = bs - len(sl[0])
             if pad:
                 sl = [np.concatenate([a, np.repeat(a[-1:], pad, 0)]) for a in sl]
@@ -871,7 +901,10 @@ def _hand_initial_state(model, hand, settings, qpos, pos, quat, normals, mask, r
 
     The squeeze forces ``f_i`` (object frame, :func:`_squeeze`) come from the
     contacts ``points`` (default: the fingertip sites at the plan, in the
-    object frame) and ``normals``. Each planned joint's set-point is its
+    object frame) and ``normals``, kept out of the directions finger ``i``'s
+    joints cannot push its tip along (``null(J_i^T)``: a two-joint finger
+    pushes in its plane only, a slide along its axis only), so that
+    ``J_i^T f_i`` loses nothing. Each planned joint's set-point is its
     planned value plus ``tau_j / kp_j`` with ``tau = F sum_i J_i^T R_o f_i``
     (``J_i``: fingertip ``i``'s position Jacobian at the planned
     configuration, ``F`` the squeeze force): the joint torques that press
@@ -927,7 +960,19 @@ def _hand_initial_state(model, hand, settings, qpos, pos, quat, normals, mask, r
         shift = rng.normal(scale=position_noise, size=(n, 3))
         full[:, obj_qadr:obj_qadr + 3] -= np.einsum("nij,nj->ni", rot, shift)
     contacts = tips_obj if points is None else points
-    squeeze = _squeeze(contacts, normals, mask, settings, squeeze_mode, batch_size)
+    # The directions each fingertip's joints cannot push it along,
+    # null(J_i^T), in the object frame: the squeeze keeps out of them, so
+    # tau = sum_i J_i^T f_i applies the forces f_i themselves.
+    blocked = np.zeros((n, m, 3, 3))
+    for s in range(n):
+        for i in range(m):
+            u, sv, _ = np.linalg.svd(jac[s, i])
+            rank = int(np.sum(sv > defaults.VALIDATE_JACOBIAN_RANK_RTOL * max(sv.max(initial=0.0),
+                                                                           1e-300)))
+            null = u[:, rank:].T                                 # (3 - rank, 3), world
+            blocked[s, i, :len(null)] = null @ rot[s]
+    squeeze = _squeeze(contacts, normals, mask, settings, squeeze_mode, batch_size,
+                       blocked=blocked)
     f_world = np.einsum("nij,nmj->nmi", rot, squeeze.forces)
     tau = np.einsum("nmd,nmdj->nj", np.where(mask[..., None], f_world, 0.0), jac)
     ctrl0 = np.zeros((n, model.nu))
@@ -937,16 +982,24 @@ def _hand_initial_state(model, hand, settings, qpos, pos, quat, normals, mask, r
     return dict(qpos=full, ctrl=ctrl, ctrl0=ctrl0), rot, squeeze
 
 
-def _squeeze(points, normals, mask, settings, mode, batch_size=None) -> SqueezeForces:
-    """The squeeze of every grasp, unit strongest finger (object frame)."""
+def _squeeze(points, normals, mask, settings, mode, batch_size=None,
+             blocked=None) -> SqueezeForces:
+    """The squeeze of every grasp, unit strongest finger (object frame).
+
+    ``blocked`` (N, m, 3, 3): directions each contact force cannot have (see
+    :func:`balanced_squeeze`); the equal squeeze has them removed too.
+    """
     mu = settings["friction"]
     center = np.asarray(settings["center_of_mass"], np.float64)
     ts = 1.0 / settings["hull_radius"]
     n, m, _ = normals.shape
     if mode == "balanced":
         return balanced_squeeze(points, normals, mu, mask=mask, center=center, torque_scale=ts,
-                                batch_size=batch_size)
+                                blocked=blocked, batch_size=batch_size)
     forces = np.where(mask[..., None], normals, 0.0)
+    if blocked is not None:
+        forces = forces - np.einsum("nmrd,nmr->nmd", blocked,
+                                    np.einsum("nmrd,nmd->nmr", blocked, forces))
     residual = _net_residual(np.where(mask[..., None], points, 0.0), normals, mask, forces,
                              center, ts)
     return SqueezeForces(forces=forces, balanced=residual <= defaults.VALIDATE_LP_BALANCE_TOL,

@@ -290,8 +290,8 @@ def test_result_shapes_settings_and_protocol(result):
 
 
 def test_chunks_progress_and_determinism(result):
-    """Two chunks of the fixture's shape give the fixture's numbers; noise is
-    seeded; a tuple and an object with .points/.normals are the same input."""
+    """Two chunks of the fixture's shape (given as an object with .points and
+    .normals) give the fixture's numbers bit for bit; noise is seeded."""
     points, normals, mask = _grasps()
     box = _box()
     calls = []
@@ -304,11 +304,11 @@ def test_chunks_progress_and_determinism(result):
         np.testing.assert_array_equal(half, result.displacement)
     kw = dict(friction=0.5, mask=mask, position_noise=1e-3)
     a = validate.simulate(box, (points, normals), seed=3, **kw)
-    b = validate.simulate(box, SimpleNamespace(points=points, normals=normals), seed=3, **kw)
     c = validate.simulate(box, (points, normals), seed=4, **kw)
-    np.testing.assert_array_equal(a.displacement, b.displacement)
-    np.testing.assert_array_equal(a.success, b.success)
     assert not np.array_equal(a.displacement, c.displacement)
+    assert not np.array_equal(a.displacement, result.displacement)
+    # (With 1 mm of noise the pinch's axis misses the centre of mass and the
+    # loads spin the box about it: point contacts resist no torque there.)
     # The squeeze forces are the nominal grasp's, whatever the noise.
     np.testing.assert_array_equal(a.squeeze_forces, result.squeeze_forces)
 
@@ -435,9 +435,9 @@ def test_hand_set_points_close_past_the_plan(jaw):
     np.testing.assert_allclose(state["qpos"][2, 2:5], rot[2] @ -g.wrist_pos[2], atol=1e-12)
 
 
-def test_hand_noise_is_seeded(hand_result, jaw):
+def test_hand_noise_is_seeded(jaw):
     """Position noise moves the object by a seeded draw (host side; the MJX
-    program's determinism is the fingertip tests'), and the simulation sees it."""
+    program's determinism and noisy runs are the fingertip tests')."""
     model, settings = validate.build_hand_model(_box(), jaw, friction=0.5)
     q, pos, quat, normals, mask = validate._as_hand_grasps(_jaw_grasps(), jaw, None)
 
@@ -448,10 +448,10 @@ def test_hand_noise_is_seeded(hand_result, jaw):
     np.testing.assert_array_equal(state(3)["qpos"], state(3)["qpos"])
     assert not np.array_equal(state(3)["qpos"], state(4)["qpos"])
     np.testing.assert_array_equal(state(3)["ctrl"], state(4)["ctrl"])      # the plan's
-    a = validate.simulate(_box(), _jaw_grasps(), hand=jaw, friction=0.5, position_noise=1e-3,
-                          seed=3)
-    assert not np.array_equal(a.displacement, hand_result.displacement)
-    np.testing.assert_array_equal(a.success, hand_result.success)
+    # The noise is a rigid shift of the object: 1 mm scale, within the pads'
+    # reach (the simulation of noisy fingertip grasps is tested above).
+    shift = state(3)["qpos"] - state(0)["qpos"]
+    assert 0 < np.max(np.abs(shift)) < 5e-3 and np.all(shift[:, :2] == 0)
 
 
 @pytest.mark.parametrize("edit, kwargs, match", [
@@ -570,24 +570,24 @@ def test_hand_mode_same_protocol_and_squeeze(hand_result, result):
 
 
 def test_hand_torques_from_balanced_forces(jaw):
-    """tau = F sum_i J_i^T R_o f_i with the LP's forces: a pinch across the
-    jaw tilted by its contact points gets forces along the line between
-    them, so the slide torques are F f_y of each pad."""
+    """tau = F sum_i J_i^T R_o f_i, with forces the joints can push: the jaw's
+    slides push along the hand's y only, so a pinch whose line between the
+    contacts is tilted from y has no balanced squeeze for the jaw (free
+    fingertips balance it along that line), and what is applied is along y."""
     model, settings = validate.build_hand_model(_box(), jaw, friction=0.8)
     g = _jaw_grasps()
     q, pos, quat, normals, mask = validate._as_hand_grasps(g, jaw, None)
-    points = np.array([[[0.0, HY, 0.02], [0.0, -HY, -0.02]]] * 3)
-    points[2] = [[0.0, 0.02, HZ], [0.0, -0.02, -HZ]]
+    tilted = np.array([[[0.0, HY, 0.02], [0.0, -HY, -0.02]]] * 3)
+    tilted[2] = [[0.0, 0.02, HZ], [0.0, -0.02, -HZ]]
     state, rot, squeeze = validate._hand_initial_state(model, jaw, settings, q, pos, quat,
                                                        normals, mask,
                                                        np.random.default_rng(0), 0.0,
-                                                       points=points)
-    chord = points[:, 1] - points[:, 0]
-    assert np.all(squeeze.balanced)
-    np.testing.assert_allclose(np.cross(squeeze.forces[:, 0], chord), 0.0, atol=1e-9)
-    # The slides move along the hand's y: J^T f is f's y component in the world.
-    fw = np.einsum("nij,nmj->nmi", rot, squeeze.forces)
+                                                       points=tilted)
+    free = validate.balanced_squeeze(tilted, normals, 0.8)
+    assert np.all(free.balanced) and not np.any(squeeze.balanced)
+    assert np.all(squeeze.residual > 0.1)
+    fw = np.einsum("nij,nmj->nmi", rot, squeeze.forces)         # world = hand frame
+    np.testing.assert_allclose(fw[..., [0, 2]], 0.0, atol=1e-9)
     kp = np.asarray(settings["kp"])
-    want = q + settings["squeeze_force"] * np.stack(
-        [-fw[:, 0, 1], fw[:, 1, 1]], axis=1) / kp
+    want = q + settings["squeeze_force"] * np.stack([-fw[:, 0, 1], fw[:, 1, 1]], axis=1) / kp
     np.testing.assert_allclose(state["ctrl"], want, atol=1e-9)
