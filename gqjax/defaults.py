@@ -639,6 +639,11 @@ VALIDATE_BATCH_CPU = 32
 # run (18 runs x 250 steps) went from 0.2 s to 0.45 s; larger chunks run
 # long enough for the optimised program to pay back.
 VALIDATE_CPU_FAST_COMPILE_MAX = 16
+# Hand mode: singular values of a fingertip's position Jacobian (over the
+# planned joints) below this fraction of its largest span no direction the
+# joints can push the tip along; the balanced squeeze keeps the tip's force
+# out of the rest (null(J^T)).
+VALIDATE_JACOBIAN_RANK_RTOL = 1e-6
 
 
 # --- Contact planner: bundle trust-region ascent (gqjax.plan.ascent) ---------
@@ -702,8 +707,3 @@ PLAN_ELITE_SIGMA_REL = 0.1
 # random draw: 2845 us vs 321 us per grasp on the 2-core box), with a rank
 # correlation of 0.967 between the two values.
 PLAN_SURROGATE_EDGES = 8
-# Hand mode: singular values of a fingertip's position Jacobian (over the
-# planned joints) below this fraction of its largest span no direction the
-# joints can push the tip along; the balanced squeeze keeps the tip's force
-# out of the rest (null(J^T)).
-VALIDATE_JACOBIAN_RANK_RTOL = 1e-6
