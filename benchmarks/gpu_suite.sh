@@ -10,6 +10,7 @@
 #   bash benchmarks/gpu_suite.sh G   # issue 20: CUDA handler tests (pytest -m gpu) + short benchmark
 #   bash benchmarks/gpu_suite.sh g   # stage G cut to about 6 minutes
 #   bash benchmarks/gpu_suite.sh H   # issue 20: the full CUDA benchmark (all workloads, 10^7 batch)
+#   bash benchmarks/gpu_suite.sh K   # issues 23/24: planner at GPU scale, MJX validation
 # Wheels for what the device image lacks (mujoco, mjx, trimesh, ...) are
 # carried in .whl/ and installed with --target; results go to $OUT and
 # benchmarks/results/.
@@ -139,6 +140,9 @@ case "$STAGE" in
     run engine_gpu 60 python3 "$R/benchmarks/bench_engine_gpu.py" --only l1_m4_k8 exact_l1_m4 \
         --sources box --repeats 1 --qhull 4 --pool 4 --cpu-batch 2048 --big 0 --layouts soa \
         --name engine_gpu
+    ;;
+  K)  # issues 23 and 24 on the GPU: the contact planner (8192 seeds) and MJX validation
+    run planner_contacts 150 python3 "$R/benchmarks/bench_planner.py" --gpu --no-anneal --budget 120
     ;;
   H)  # issue 20: every workload, both sources, CPU baselines, the 10^7 batch
     run engine_gpu 540 python3 "$R/benchmarks/bench_engine_gpu.py" --repeats 3 --name engine_gpu
