@@ -67,7 +67,7 @@ void fill_stats(const Quickhull<D>& hull, Result* r) {
   r->facets = hull.alive_facets();
   r->repairs = hull.repairs();
   r->skipped = hull.skipped();
-  r->hidden = hull.hidden();
+  r->hidden = hull.hidden() + hull.merged();
   if (hull.skipped() > 0) r->status |= kDegenerate;
   if (hull.capacity_exceeded()) r->status |= kCapacity;
 }
@@ -133,18 +133,32 @@ int min_offset_facet(const Quickhull<D>& hull) {
   return best;
 }
 
-// Final facet f is certified (no point beyond it): Q = b_f if b_f > tol
-// (Lemma 2: the nearest facet of W), else the origin is not strictly inside.
+// The certificate of a final facet f (see quickhull.hpp, "Certification"):
+// every input point, vertices of the surface included, lies within the
+// largest accepted visibility threshold of H(f).  Then h_W(n_f) <= b_f +
+// threshold, and with b_f the least offset of a closed surface around the
+// origin whose vertices are in W, b_f <= Q <= b_f + threshold.
+template <int D>
+bool certified(const Quickhull<D>& hull, int f) {
+  return hull.excess(f) <= hull.accepted_threshold();
+}
+
+// Final facet f: Q = b_f if b_f > tol (Lemma 2: the nearest facet of W), else
+// the origin is not strictly inside.  If f fails its certificate (a surface
+// that rounding folded, or a dropped point beyond it) the value is only the
+// lower bound b_f: DEGENERATE, never CONVERGED.
 template <int D>
 void finish_gws(const double* pts, int n, const Quickhull<D>& hull, int f, Result* r) {
   const auto& F = hull.facets()[f];
+  const bool ok = certified<D>(hull, f);
   if (F.b > r->tolerance) {
     r->value = F.b;
     r->force_closure = true;
-    r->status |= kConverged;
+    r->status |= ok ? kConverged : kDegenerate;
     r->direction.assign(F.n.begin(), F.n.end());
   } else {
     not_force_closure<D>(pts, n, F.n.data(), r);
+    if (!ok) r->status = (r->status & ~kConverged) | kDegenerate;
   }
 }
 
@@ -347,6 +361,7 @@ Result ows_impl(const double* pts, int n, const double* ows, int m, bool brute) 
   // A final facet is a facet of W, so its ray factor is exact, and every other
   // ray leaves W no earlier than it leaves the current hull (Lemma 3).
   double q_ows = kInf;
+  bool ows_certified = true;
   while (true) {
     const int f = pop_alive(&rheap, hull);
     if (f < 0) break;  // no OWS vertex limits the inflation
@@ -355,6 +370,7 @@ Result ows_impl(const double* pts, int n, const double* ows, int m, bool brute) 
     if (q < 0) {
       q_ows = L.rmin[f];
       r.direction.assign(hull.facets()[f].n.begin(), hull.facets()[f].n.end());
+      ows_certified = certified<D>(hull, f);
       break;
     }
     const bool ok = hull.insert(q, f);
@@ -384,7 +400,8 @@ Result ows_impl(const double* pts, int n, const double* ows, int m, bool brute) 
   fill_stats<D>(hull, &r);
   r.value = q_ows;
   r.force_closure = true;
-  if (!hull.capacity_exceeded()) r.status |= kConverged;
+  if (!ows_certified) r.status |= kDegenerate;
+  else if (!hull.capacity_exceeded()) r.status |= kConverged;
   r.seconds = elapsed(t0);
   return r;
 }

@@ -42,25 +42,31 @@ constexpr int kMaxDim = 8;
 //   * a quality with |Q| <= tol is reported as exactly 0 (origin on the
 //     boundary), and Wolfe's distance phase stops at a duality gap of tol.
 // Rationale: a signed distance n.p - b in d dimensions carries a rounding
-// error of a few d * eps * S for a well-shaped facet (dot product plus the
-// normal's own error).  64 d ulps (~8.5e-14 S in 6-D) is well above that and
-// far below the 1e-9 * max(|Q|, 1e-3 S) accuracy the tests demand, so
-// dropping points within tol of a facet changes Q invisibly at that accuracy.
+// error of a few d * eps * S (dot product plus the normal's own error; the
+// normals of thin facets are refined so that this holds for every facet, see
+// geometry.hpp).  64 d ulps (~8.5e-14 S in 6-D) is well above that and far
+// below the 1e-9 * max(|Q|, 1e-3 S) accuracy the tests demand, so dropping
+// points within tol of a facet changes Q invisibly at that accuracy.
 // Structured inputs (exactly coplanar facets and points, see quickhull.hpp)
-// can exceed tol on badly shaped facets; insertion detects the resulting
-// inconsistencies and raises the threshold locally, up to kApexRel * S.
+// put points within rounding of facets; insertion detects the resulting
+// inconsistencies and raises the threshold locally, up to kApexRel * S, or
+// merges a cone facet into its coplanar horizon neighbour.
 constexpr double kDistUlpsPerDim = 64.0;
 
 // A new facet is the cone from the inserted point q over a horizon ridge R.
-// If q lies within kApexRel * S of aff(R) the facet is a sliver whose normal
-// carries an angular error ~ eps * S / dist(q, aff R); that only happens when
-// rounding marked a facet through R visible although q is (structurally)
-// coplanar with it, and that facet is then treated as not visible (see
-// quickhull.hpp).  2^-30 ~ 9.3e-10 sits 2-3 orders of magnitude above the
-// rounding noise of such coplanarities (observed up to ~1e-11 S) and keeps
-// sliver normals accurate to ~eps/2^-30 ~ 2e-7 rad in the worst case.  It is
-// also the cap of the locally raised visibility threshold.
-constexpr double kApexRel = 9.313225746154785e-10;  // 2^-30
+// If q lies within kApexRel * S of aff(R) the facet is refused as a sliver
+// (see quickhull.hpp): it only arises when rounding marked a facet through R
+// visible although q is within kApexRel * S of its plane, and that facet is
+// then treated as coplanar with q.  Facet normals are refined to the exact
+// vertices' normal (geometry.hpp), which converges in a few steps for any
+// height above ~1e3 eps S; 2^-40 ~ 9.1e-13 (~11 tol in 6-D) leaves a wide
+// margin and keeps genuinely thin facets, which float32-rounded wrenches
+// produce at heights of 1e-9..1e-6 S.  It is also the cap of a raised
+// visibility threshold, so a certified Q is exact to kApexRel * S (the tests
+// demand 1e-9 * max(|Q|, 1e-3 S) >= 1e-12 S).  (It was 2^-30 with unrefined
+// normals: there it refused real facets, and the raised thresholds folded
+// the surface on float32-rounded input.)
+constexpr double kApexRel = 9.094947017729282e-13;  // 2^-40
 
 // Hard cap on live facets (memory guard, about 0.6 GB in 6-D).  Exceeding it
 // sets kCapacity and returns certified bounds instead of looping on.
@@ -77,7 +83,8 @@ struct Result {
   std::int64_t distance_iterations = 0;  // Wolfe major iterations (0 if unused)
   std::int64_t repairs = 0;   // insertions that needed a looser visibility pass
   std::int64_t skipped = 0;   // points dropped by failed insertions
-  std::int64_t hidden = 0;    // facets treated as coplanar with an apex
+  std::int64_t hidden = 0;    // facets treated as coplanar: sliver retries and
+                              // cone facets merged into a horizon neighbour
   int rank = 0;               // affine dimension of the input (at tol)
   double scale = 0.0;         // S
   double tolerance = 0.0;     // tol

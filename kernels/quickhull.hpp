@@ -21,30 +21,77 @@
 //    hull (hulls only grow), at least min-height/(D+1) from every facet, so
 //    the orientation test is never close to zero.
 //
-// Robustness (every tolerance is an absolute distance derived from the data
-// scale S = max_i |p_i|; see pqh.hpp for the constants):
+// Robustness (issue 19, item 4).  Every tolerance is an absolute distance
+// derived from the data scale S = max_i |p_i|; see pqh.hpp for the constants.
+// The rule is "checked insertion on accurate hyperplanes, with coplanar cone
+// facets merged into their horizon neighbour":
+//  * Accurate hyperplanes.  Every facet's normal is refined to the normal of
+//    the exact vertices (hyperplane_through in geometry.hpp), so a signed
+//    distance n.p - b is accurate to a few d * eps * S whatever the facet's
+//    shape.  Without this, a thin facet (height h) has a normal off by
+//    ~eps * S / h and distances off by ~eps * S^2 / h.  Float32-rounded grasp
+//    wrenches make thin facets the normal case: exactly coplanar wrenches
+//    (one contact's rim is a circle in a 2-flat; contacts on one planar patch
+//    share force directions) are scattered by ~1e-8 S, so heights of
+//    1e-9..1e-6 S are common.  Misjudged visibility then folded the surface,
+//    and PQH certified final facets with vertices ~1e-2 S beyond them (values
+//    up to 40% low); the complete hull was wrong on 8% of such grasps.
 //  * A point is beyond a facet only if it clears the hyperplane by more than
 //    tol.  Points within tol are treated as on/inside (as Qhull does with its
-//    coplanar points), which changes Q by at most tol.  This matters because
-//    grasp wrenches are highly structured: one contact's k wrenches lie on a
-//    circle in a 2-flat, and contacts on one planar patch (a box face, a
-//    cylinder cap) share force directions, so many facets are exactly
-//    coplanar with many points in exact arithmetic, and rounding scatters
-//    those points to either side of them.
-//  * Insertion checks its own result.  Two symptoms reveal that rounding
-//    misclassified a (structurally) coplanar facet: a cone facet over a
-//    horizon ridge R whose apex lies in aff(R) (a sliver with a meaningless
-//    normal), or a horizon that is not a closed (D-2)-pseudomanifold (every
-//    (D-3)-face of the horizon must lie in exactly two horizon ridges).  The
-//    insertion is then retried with a stricter visibility threshold (above the
-//    offending facet's distance, or x8), which treats the noise-level facets
-//    as coplanar, as exact arithmetic would; then with looser ones (0, -tol:
-//    coplanar facets are replaced too).  An accepted threshold t moves the
-//    surface by at most |t| (observed: up to ~1e-11 S on cylinder grasps,
-//    invisible at the 1e-9 relative accuracy of the tests).  If every attempt
-//    fails the point is dropped (skipped(); the driver flags DEGENERATE).
-//    The structure is never left inconsistent, and every call terminates:
-//    each point is inserted or dropped at most once.
+//    coplanar points), which changes Q by at most tol.  In float64 data the
+//    exact coplanarities above survive to rounding, so many points lie within
+//    rounding of many facets.
+//  * Insertion checks its own result, at its visibility threshold t (tol
+//    first):
+//     - no sliver: the apex of a cone facet over a horizon ridge R must be
+//       more than apex_tol (2^-40 S, where the refinement still converges in
+//       a few steps) from aff(R).  Otherwise q is within apex_tol of the
+//       visible facet F through R, i.e. F is visible by rounding noise: the
+//       insertion is retried with t raised above F's distance (or x2), which
+//       treats F as coplanar;
+//     - a closed horizon: every (D-3)-face of the horizon lies in exactly two
+//       horizon ridges (else retried with t x8);
+//     - local convexity across every horizon ridge R: the vertex of the
+//       surviving neighbour g opposite R must not lie beyond the new facet by
+//       more than max(t, tol).  This fails only when q is beyond g (by at
+//       most t, or g would be visible) and close to aff(R): the cone facet
+//       then tilts by dist(q, H(g)) / dist(q, aff R) and would fold over g by
+//       far more than t.  Every vertex of that facet is within t of H(g), so
+//       it is coplanar with g at the threshold and takes g's hyperplane (a
+//       merge, as Qhull merges coplanar facets; merged() counts them).  If q
+//       is below g by more than t the attempt is refused instead;
+//     - a cone facet whose normal is not determined in double precision (its
+//       refinement does not converge: a thin ridge, e.g. four rounded
+//       cocircular rim points, with q aligned to it, so its vertices lie in
+//       a (D-2)-flat to ~1e-20 S) is merged the same way when q is within t
+//       of H(g); otherwise it keeps its unrefined normal and faces the
+//       convexity check like any other.
+//    A refused attempt is retried with stricter thresholds (up to apex_tol),
+//    then looser ones (0, -tol: coplanar facets are replaced too).  If every
+//    attempt fails the point is dropped (kDropped, skipped(); the driver
+//    flags DEGENERATE).  The structure is never left inconsistent, and every
+//    call terminates: each point is inserted or dropped at most once.
+//  * What an accepted threshold costs: with t, a vertex may lie up to t
+//    beyond a facet (q beyond a facet treated as coplanar, or off its merged
+//    facet's plane); accepted_threshold() is the largest t used (tol if no
+//    insertion needed a stricter one), at most apex_tol ~ 1e-12 S.
+//  * Certification (the drivers, pqh.cpp): a final facet f is certified when
+//    EVERY input point, vertices of the surface and dropped points included,
+//    lies within accepted_threshold() of H(f) (excess()).  Then h_W(n_f) <=
+//    b_f + accepted_threshold(), and b_f, the least offset of a closed
+//    surface around the origin whose vertices lie in W, is <= Q: so Q is
+//    exact to accepted_threshold().  A final facet that fails it (a surface
+//    folded by rounding, or a dropped point beyond it) makes the result
+//    DEGENERATE, never CONVERGED.
+//  * Observed on float32-rounded grasp wrenches (L1, k = 4..16; 5 meshes x
+//    1024 grasps and 3000 grasps on trimesh primitives): PQH matches Qhull to
+//    1e-9 on every grasp but those within ~1e-8 S of the boundary, whose
+//    non-force-closure value is Wolfe's (min_norm_point.hpp), not the hull's;
+//    it merges a facet in < 1% of grasps and no final facet failed its
+//    certificate.  The complete hull does as well except on ~0.1% of the
+//    primitive grasps, whose rounded wrenches keep exact degeneracies (flat
+//    faces: identical force directions): it drops points there, flagged
+//    DEGENERATE.
 //  * Facet slots are recycled through a free list; a uid per slot lets the
 //    drivers' lazy priority queues detect stale entries.
 #pragma once
@@ -67,7 +114,8 @@
 
 namespace gqref {
 
-enum class PointState : std::uint8_t { kPending, kInside, kVertex };
+// kDropped: a point no insertion could place (skipped()); never retried.
+enum class PointState : std::uint8_t { kPending, kInside, kVertex, kDropped };
 
 template <int D>
 class Quickhull {
@@ -89,13 +137,15 @@ class Quickhull {
 
   // pts: row-major n x D; tol: the distance tolerance described above;
   // apex_tol: least distance of a new apex from the affine hull of its
-  // horizon ridge (see try_insert).
+  // horizon ridge, and the cap of a raised visibility threshold (see the
+  // header).
   Quickhull(const double* pts, int n, double tol, double apex_tol, std::int64_t max_facets)
       : pts_(pts), n_(n), tol_(tol), apex_tol_(apex_tol), max_facets_(max_facets),
-        state_(n, PointState::kPending), next_(n, -1), owner_(n, -1) {}
+        state_(n, PointState::kPending), next_(n, -1), owner_(n, -1), accepted_thr_(tol) {}
 
   const double* point(int i) const { return pts_ + static_cast<long>(i) * D; }
   double distance(const Facet& f, const double* p) const { return dot<D>(f.n.data(), p) - f.b; }
+  double distance(const Vec<D>& n, double b, const double* p) const { return dot<D>(n.data(), p) - b; }
   double distance(int f, int p) const { return distance(facets_[f], point(p)); }
 
   // Greedy maximal-volume initial simplex.  Returns the affine rank r of the
@@ -115,6 +165,12 @@ class Quickhull {
   // This scans every pending point: it is the paper's outside set O(F).
   int furthest_above(int f, double* dist);
 
+  // Certification of a final facet f: max over EVERY input point (pending,
+  // inside, dropped and vertices alike) of its distance beyond H(f).  Then
+  // h_W(n_f) = b_f + max(excess, 0) exactly (to rounding), whatever state the
+  // surface is in.
+  double excess(int f) const;
+
   // Accessors.
   std::vector<Facet>& facets() { return facets_; }
   const std::vector<Facet>& facets() const { return facets_; }
@@ -128,12 +184,16 @@ class Quickhull {
   std::int64_t repairs() const { return repairs_; }
   std::int64_t skipped() const { return skipped_; }
   std::int64_t hidden() const { return hidden_total_; }
+  std::int64_t merged() const { return merged_total_; }
   std::int64_t alive_facets() const { return alive_count_; }
   bool capacity_exceeded() const { return capacity_exceeded_; }
   int num_slots() const { return static_cast<int>(facets_.size()); }
   // Conflict-list assignment rule for redistributed points (see try_insert).
   void set_first_found(bool v) { first_found_ = v; }
   double tol() const { return tol_; }
+  // The largest visibility threshold of an accepted insertion (tol at least):
+  // how far a vertex may lie beyond a facet of a consistent surface.
+  double accepted_threshold() const { return accepted_thr_; }
 
  private:
   struct NewFacet {
@@ -149,11 +209,12 @@ class Quickhull {
   int alloc_facet();
   // 0: ok; 1: the vertices (other than the apex) are dependent, or the plane
   // passes through the interior point; 2: the apex v[apex_slot] lies within
-  // apex_tol of the affine hull of the other vertices.
+  // apex_tol of the affine hull of the other vertices; 3: the simplex is
+  // numerically degenerate (no usable normal, see hyperplane_through).
   int orient_and_check(const std::array<int, D>& v, int apex_slot, Vec<D>* n, double* b) const;
   void add_to_conflict(int f, int p, double dist);
   void remove_from_conflict(int f, int p);
-  enum class InsertCode { kOk, kSliver, kTopology, kDegenerate, kCapacity };
+  enum class InsertCode { kOk, kSliver, kTopology, kReflex, kDegenerate, kCapacity };
   // One insertion attempt at a visibility threshold; on kSliver, *raise_to
   // is the distance of the offending visible facet.
   InsertCode try_insert(int q, int seed, double threshold, double* raise_to);
@@ -179,6 +240,8 @@ class Quickhull {
   std::uint32_t uid_counter_ = 0;
   std::int64_t created_total_ = 0, inserted_total_ = 0, repairs_ = 0, skipped_ = 0;
   std::int64_t hidden_total_ = 0;  // sliver retries
+  std::int64_t merged_total_ = 0;  // cone facets given a horizon neighbour's plane
+  double accepted_thr_ = 0.0;
   // Most stricter-threshold retries of one insertion.
   static constexpr int kMaxStrict = 24;
   std::int64_t alive_count_ = 0;
@@ -221,7 +284,7 @@ int Quickhull<D>::orient_and_check(const std::array<int, D>& v, int apex_slot, V
   // Ridge vertices come from a valid facet; rank_tol = tol only rejects
   // configurations that are dependent at the distance tolerance.
   const int code = hyperplane_through<D>(vp, n->data(), b, tol_, apex_slot >= 0 ? apex_tol_ : tol_);
-  if (code != 0) {
+  if (code != 0 && code != 3) {
     GQ_DBG("  degenerate facet (code %d)\n", code);
     return code;
   }
@@ -234,7 +297,7 @@ int Quickhull<D>::orient_and_check(const std::array<int, D>& v, int apex_slot, V
     for (int i = 0; i < D; ++i) (*n)[i] = -(*n)[i];
     *b = -*b;
   }
-  return 0;
+  return code;
 }
 
 template <int D>
@@ -437,8 +500,37 @@ int Quickhull<D>::furthest_above(int f, double* dist) {
     }
   }
   pending_.resize(w);
+  if (best < 0) {
+    // Before f is final, the points marked inside are checked too: step 5
+    // of insert() only tests a point against the new facets, so after an
+    // insertion at a threshold above tol (or a merge) it can mark inside a
+    // point that lies beyond a surviving facet by up to that threshold.
+    // Such a point is pending again.  (Vertices and dropped points cannot be
+    // expanded to; the drivers' certificate, excess(), covers them.)
+    for (int p = 0; p < n_; ++p) {
+      if (state_[p] != PointState::kInside) continue;
+      const double d = distance(F, point(p));
+      if (d > bestd) {
+        bestd = d;
+        best = p;
+      }
+    }
+    if (best >= 0) {
+      state_[best] = PointState::kPending;
+      owner_[best] = -1;
+      pending_.push_back(best);
+    }
+  }
   *dist = bestd;
   return best;
+}
+
+template <int D>
+double Quickhull<D>::excess(int f) const {
+  const Facet& F = facets_[f];
+  double e = -std::numeric_limits<double>::infinity();
+  for (int p = 0; p < n_; ++p) e = std::fmax(e, distance(F, point(p)));
+  return e;
 }
 
 template <int D>
@@ -458,9 +550,13 @@ bool Quickhull<D>::insert(int q, int seed) {
     const InsertCode code = try_insert(q, seed, thr, &raise_to);
     if (code == InsertCode::kOk) {
       if (attempt > 0) ++repairs_;
+      accepted_thr_ = std::fmax(accepted_thr_, thr);
       return true;
     }
     if (capacity_exceeded_ || code == InsertCode::kDegenerate) break;
+    // A fold over a facet q is beyond: a stricter threshold cannot make that
+    // facet visible, a looser one (below) can.
+    if (code == InsertCode::kReflex) break;
     thr = (code == InsertCode::kSliver) ? std::fmax(2.0 * thr, raise_to * (1.0 + 1e-6))
                                         : 8.0 * thr;
     if (thr > apex_tol_ || thr >= seed_dist) break;
@@ -478,7 +574,7 @@ bool Quickhull<D>::insert(int q, int seed) {
   // Drop q: it stays outside the hull by more than tol (flagged upstream).
   ++skipped_;
   if (owner_[q] >= 0) remove_from_conflict(owner_[q], q);
-  state_[q] = PointState::kInside;
+  state_[q] = PointState::kDropped;
   created_.clear();
   removed_.clear();
   return false;
@@ -531,7 +627,27 @@ typename Quickhull<D>::InsertCode Quickhull<D>::try_insert(int q, int seed, doub
       nf.old_facet = f;
       nf.nb.fill(-1);
       nf.nb[i] = g;
-      const int code = orient_and_check(nf.v, i, &nf.n, &nf.b);
+      int code = orient_and_check(nf.v, i, &nf.n, &nf.b);
+      const Facet& G = facets_[g];
+      const double allow = std::fmax(threshold, tol_);
+      if (code == 3) {
+        // No usable normal: the cone facet's vertices lie in a (D-2)-flat to
+        // far below rounding (a thin ridge, typically four rounded
+        // cocircular rim points, with q aligned to it).  If q is within the
+        // threshold of H(g) the facet is coplanar with g and takes g's
+        // hyperplane (a merge, as below); otherwise it keeps its unrefined
+        // normal and faces the convexity check below like any other.
+        if (distance(G, p) >= -allow) {
+          nf.n = G.n;
+          nf.b = G.b;
+          ++merged_total_;
+          GQ_DBG("insert %d thr %g: degenerate cone facet merged\n", q, threshold);
+          code = 0;
+        } else {
+          GQ_DBG("insert %d thr %g: degenerate cone facet kept\n", q, threshold);
+          code = 0;
+        }
+      }
       if (code == 2) {
         ++hidden_total_;
         *raise_to = distance(F, p);
@@ -541,6 +657,28 @@ typename Quickhull<D>::InsertCode Quickhull<D>::try_insert(int q, int seed, doub
       if (code != 0) {
         GQ_DBG("insert %d thr %g: degenerate new facet\n", q, threshold);
         return InsertCode::kDegenerate;
+      }
+      // Local convexity across the horizon ridge: the vertex of g opposite
+      // the ridge must not lie beyond the new facet by more than the
+      // threshold (tol at least).  In exact arithmetic this only fails when
+      // q is beyond g (by at most the threshold) and close to aff(R): the new
+      // facet then tilts by ~dist(q, H(g)) / dist(q, aff R) and folds the
+      // surface over g, by far more than the threshold (see the header).
+      int opp = -1;
+      for (int s = 0; s < D; ++s)
+        if (G.nb[s] == f) opp = G.v[s];
+      if (opp < 0) return InsertCode::kTopology;
+      const double reflex = distance(nf.n, nf.b, point(opp));
+      if (reflex > allow) {
+        const double dq = distance(G, p);
+        GQ_DBG("insert %d thr %g: reflex %g over facet at %g\n", q, threshold, reflex, dq);
+        if (!(dq >= -allow)) return InsertCode::kReflex;
+        // Every vertex of the new facet is within the threshold of H(g) (the
+        // ridge's are g's own, q is within it): the two are coplanar at the
+        // threshold, so the new facet takes g's hyperplane (a merge).
+        nf.n = G.n;
+        nf.b = G.b;
+        ++merged_total_;
       }
       tentative_.push_back(nf);
     }

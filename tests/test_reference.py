@@ -532,6 +532,57 @@ def test_near_coplanar_perturbed_rims():
         compare_to_qhull(Wn)
 
 
+def float32_rounded_sets(count=100, seed=2):
+    """Grasp wrench sets rounded to float32, then used in float64.
+
+    Rounding scatters the structurally coplanar wrenches (a contact's rim, a
+    planar patch's shared force directions) by ~1e-8 S, so the hull has many
+    facets of height 1e-9..1e-6 S.  Unrefined normals misjudged visibility on
+    them and folded the surface: before the fix (issue 19), pqh_gws was wrong
+    on 4 of these 300 sets (by up to 89%) and quickhull_gws on 8.
+    """
+    meshes = {
+        "cylinder": OBJECTS["cylinder"],
+        "capsule": OBJECTS["capsule"],
+        "annulus": trimesh.creation.annulus(r_min=0.02, r_max=0.04, height=0.03, sections=24),
+    }
+    rng = np.random.default_rng(seed)
+    sets = []
+    for mesh in meshes.values():
+        for B in Grasps(mesh, count, [3, 4, 5], rng).bases:
+            k = int(rng.choice([4, 6, 8]))
+            sets.append(sets_from_basis(B, k).reshape(-1, 6).astype(np.float32).astype(np.float64))
+    return sets
+
+
+def test_float32_rounded_grasps_match_qhull():
+    """Issue 19 item 4: pqh_gws == quickhull_gws == Qhull on float32-rounded sets."""
+    n_fc = n_cmp = n_drop = 0
+    for W in float32_rounded_sets():
+        a, b = R.pqh_gws(W), R.quickhull_gws(W)
+        assert rel_err(a.value, b.value, a.scale) <= RTOL, (a, b)
+        assert a.force_closure == b.force_closure and a.skipped == 0
+        # (The complete hull drops one point of one annulus set, where float32
+        # rounding keeps exact coplanarities of a flat face: it is flagged
+        # DEGENERATE and its value still agrees.)
+        n_drop += b.skipped > 0
+        c = R.qhull_quality(W)
+        # Within ~1e-6 S of the boundary a non-force-closure value comes from
+        # two Wolfe implementations (min_norm_point.hpp, qhull_baseline.py)
+        # that agree only to ~1e-8 S on these ill-conditioned corrals; that is
+        # the distance phase, not the hull, so those rows are left out here.
+        if abs(c.value) <= 1e-6 * a.scale:
+            continue
+        n_cmp += 1
+        assert rel_err(a.value, c.value, a.scale) <= RTOL, (a, c)
+        assert a.force_closure == c.force_closure
+        if a.force_closure:
+            n_fc += 1
+            assert a.status == Status.CONVERGED, a
+            check_certificate(W, a)
+    assert n_cmp > 250 and 0 < n_fc < n_cmp and n_drop <= 1
+
+
 # ---------------------------------------------------------------------------
 # General dimension
 # ---------------------------------------------------------------------------
