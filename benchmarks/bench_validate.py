@@ -10,9 +10,9 @@
      contacts, inward face normals (fingertip spheres);
    * ``planned``: the contact planner's seeds (``gqjax.plan.plan_contacts``,
      all ``--plan-seeds`` of them, best first; fingertip spheres);
-   * ``hand``: the 3-finger hand planner's seeds (``gqjax.plan.plan_hand``
-     with ``gqjax.hands.three_finger()``, all ``--hand-seeds``), simulated
-     in hand mode (``simulate(..., hand=...)``).
+   * ``hand``: the 3-finger hand planner's valid seeds (``gqjax.plan.plan_hand``
+     with ``gqjax.hands.three_finger()``, of ``--hand-seeds``), simulated in
+     hand mode (``simulate(..., hand=...)``).
 
    Each grasp also gets Q1 (8-edge pyramids, L1), the exact-cone Q and
    Q_OWS (``gqjax.object_wrench_space.ows_quality``). Reported per object
@@ -25,14 +25,16 @@
 2. **Throughput.** ``simulate`` end to end (model build, squeeze LP,
    transfer, MJX) on ``--throughput`` random box grasps in chunks of
    ``--batch``, warm (after one call of the same shapes): validations/s =
-   grasps / median wall time. Target: >= 500/s on one H100.
+   grasps / median wall time. Target: >= 500/s on one H100. It runs first,
+   so that a late run still has its device number.
 3. **Breakdown** (``--breakdown-batch``): per env-step time of vmapped
    ``mjx.step``, ``mjx.step`` without contacts, ``mjx.collision`` alone and
    ``mjx.forward``, from a squeezed state.
 
 Usage:
   python benchmarks/bench_validate.py --quick                  # CPU smoke run (box)
-  python benchmarks/bench_validate.py --batch 4096 --backend mjx --throughput 16384
+  python benchmarks/bench_validate.py --batch 512 --backend mjx --throughput 16384 \
+      --throughput-batch 4096 --compare-equal --budget 520      # GPU
 """
 
 from __future__ import annotations
@@ -290,7 +292,7 @@ def main():
     ap.add_argument("--friction", type=float, default=0.5)
     ap.add_argument("--metrics", default=None, help="comma list of q1,exact,ows (all; quick q1)")
     ap.add_argument("--plan-seeds", type=int, default=None, help="contact planner seeds "
-                    "(256; quick 32)")
+                    "(512, the random set's size: one program; quick 32)")
     ap.add_argument("--plan-steps", type=int, default=None, help="(50; quick 20)")
     ap.add_argument("--hand-seeds", type=int, default=None, help="hand planner seeds "
                     "(128; quick 16)")
@@ -304,8 +306,10 @@ def main():
                     help="grasps per device chunk (simulate's batch_size; default the "
                          "library's: 4096 on an accelerator, 256 on CPU)")
     ap.add_argument("--throughput", type=int, default=None,
-                    help="random box grasps timed for validations/s (8192; quick 0 = the "
-                         "box's random set is timed instead)")
+                    help="random box grasps timed for validations/s, before the metric sets "
+                         "(8192; quick 0 = --grasps of them; < 0 skips)")
+    ap.add_argument("--throughput-batch", type=int, default=None,
+                    help="chunk size of the throughput run (default --batch)")
     ap.add_argument("--breakdown-batch", type=int, default=None, help="(0 = skip; default 0)")
     ap.add_argument("--breakdown-steps", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=None, help="throughput repeats (3; quick 1)")
@@ -324,7 +328,7 @@ def main():
         if set(got) - set(allowed):
             ap.error(f"unknown {label} {sorted(set(got) - set(allowed))}")
     n = args.grasps or (64 if q else 512)
-    plan_seeds = args.plan_seeds or (32 if q else 256)
+    plan_seeds = args.plan_seeds or (32 if q else 512)
     plan_steps = args.plan_steps or (20 if q else 50)
     hand_seeds = args.hand_seeds or (16 if q else 128)
     hand_steps = args.hand_steps or (20 if q else 50)
@@ -345,6 +349,57 @@ def main():
     def late(frac):
         return time.perf_counter() - t_start > args.budget * frac
 
+    env = common.environment()
+    try:
+        import importlib.metadata as md
+        env["mujoco_mjx"] = md.version("mujoco-mjx")
+    except Exception:
+        env["mujoco_mjx"] = None
+    throughput, bd, pooled = None, None, {}
+
+    def dump():
+        payload = dict(benchmark="validate", issue=24, environment=env,
+                       params=dict(vars(args), objects=list(objs), missing_objects=missing,
+                                   sets=sets, grasps=n, plan_seeds=plan_seeds,
+                                   plan_steps=plan_steps, hand_seeds=hand_seeds,
+                                   hand_steps=hand_steps, throughput=tp, metrics=wanted,
+                                   repeats=repeats),
+                       protocol={k: validate.protocol_lines(v) for k, v in settings_seen.items()},
+                       pooled=pooled, report=report, throughput=throughput, breakdown=bd,
+                       timings=timings, skipped=skipped, settings=settings_seen,
+                       total_s=time.perf_counter() - t_start)
+        return payload, common.write_result(name, payload)
+
+    # Throughput first (the device's number; the metric sets then fill the
+    # budget): warm simulate() on random box grasps in chunks of
+    # --throughput-batch.
+    import trimesh
+
+    box = trimesh.creation.box(extents=(0.1, 0.06, 0.06))
+    size = tp or n
+    tp_kw = dict(sim_kw, batch_size=args.throughput_batch or args.batch)
+    if tp < 0:
+        throughput = dict(grasps=0, skipped="--throughput < 0")
+    else:
+        p, v = random_grasps(box, size, m, np.random.default_rng(args.seed + 1))
+        t0 = time.perf_counter()
+        validate.simulate(box, (p, v), **tp_kw)  # compiles this chunk shape
+        first = time.perf_counter() - t0
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            r = validate.simulate(box, (p, v), **tp_kw)
+            times.append(time.perf_counter() - t0)
+        med = float(np.median(times))
+        st = r.settings
+        steps = st["squeeze_steps"] + st["disturb_steps"]
+        throughput = dict(grasps=size, batch_size=st["batch_size"], first_call_s=first,
+                          median_s=med, times_s=times, validations_per_s=size / med,
+                          env_steps_per_s=size * 6 * steps / med,
+                          steps_per_validation=6 * steps, target_per_s=500,
+                          meets_target=size / med >= 500, squeeze_mode=args.squeeze_mode)
+    dump()  # a run cut short by its time limit still leaves the device's number
+
     for obj, mesh in objs.items():
         report[obj] = {}
         for gset in sets:
@@ -362,8 +417,17 @@ def main():
                     grasps, hand = (pts, nrm), None
                 else:
                     hand, res = planned_hand(mesh, hand_seeds, hand_steps, mu)
-                    pts, nrm = np.asarray(res.points), np.asarray(res.normals)
-                    grasps = res
+                    # Only the planner's valid seeds (touching, not penetrating, in
+                    # the joint limits) are grasps; a penetrating seed is ejected by
+                    # the contact solver at its first step.
+                    ok = np.asarray(res.valid, bool)
+                    timings[key + "/valid_seeds"] = int(ok.sum())
+                    if not ok.any():
+                        timings[key + "/error"] = "no valid hand seed"
+                        continue
+                    grasps = type(res)(*(np.asarray(x)[ok] if hasattr(x, "shape") and
+                                         np.shape(x)[:1] == ok.shape else x for x in res))
+                    pts, nrm = np.asarray(grasps.points), np.asarray(grasps.normals)
             except Exception as e:  # a planner failing on one mesh is recorded, not fatal
                 timings[key + "/error"] = f"{type(e).__name__}: {e}"[:300]
                 continue
@@ -393,60 +457,17 @@ def main():
             pg.update({k: v for k, v in vals.items() if v is not None})
             report[obj][gset] = dict(summarize(pg), per_grasp=pg)
             per_set.setdefault(gset, []).append(pg)
+            dump()
 
-    pooled = {}
     for gset, rows in per_set.items():
         keys = set.intersection(*(set(r) for r in rows))
         pooled[gset] = summarize({k: np.concatenate([r[k] for r in rows]) for k in keys})
 
-    # Throughput: warm simulate() on random box grasps in chunks of --batch.
-    import trimesh
-
-    box = trimesh.creation.box(extents=(0.1, 0.06, 0.06))
-    throughput = None
-    size = tp or n
-    if late(0.8):
-        throughput = dict(grasps=size, skipped="time budget")
-    else:
-        p, v = random_grasps(box, size, m, np.random.default_rng(args.seed + 1))
-        t0 = time.perf_counter()
-        validate.simulate(box, (p, v), **sim_kw)  # compiles this chunk shape
-        first = time.perf_counter() - t0
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            r = validate.simulate(box, (p, v), **sim_kw)
-            times.append(time.perf_counter() - t0)
-        med = float(np.median(times))
-        st = r.settings
-        steps = st["squeeze_steps"] + st["disturb_steps"]
-        throughput = dict(grasps=size, batch_size=st["batch_size"], first_call_s=first,
-                          median_s=med, times_s=times, validations_per_s=size / med,
-                          env_steps_per_s=size * 6 * steps / med,
-                          steps_per_validation=6 * steps, target_per_s=500,
-                          meets_target=size / med >= 500, squeeze_mode=args.squeeze_mode)
-
-    bd = None
     if args.breakdown_batch:
         bd = (dict(skipped="time budget") if late(0.85) else
               breakdown(box, m, args.breakdown_batch, args.breakdown_steps, mu))
 
-    env = common.environment()
-    try:
-        import importlib.metadata as md
-        env["mujoco_mjx"] = md.version("mujoco-mjx")
-    except Exception:
-        env["mujoco_mjx"] = None
-    payload = dict(benchmark="validate", issue=24, environment=env,
-                   params=dict(vars(args), objects=list(objs), missing_objects=missing, sets=sets,
-                               grasps=n, plan_seeds=plan_seeds, plan_steps=plan_steps,
-                               hand_seeds=hand_seeds, hand_steps=hand_steps, throughput=tp,
-                               metrics=wanted, repeats=repeats),
-                   protocol={k: validate.protocol_lines(s) for k, s in settings_seen.items()},
-                   pooled=pooled, report=report, throughput=throughput, breakdown=bd,
-                   timings=timings, skipped=skipped, settings=settings_seen,
-                   total_s=time.perf_counter() - t_start)
-    path = common.write_result(name, payload)
+    payload, path = dump()
     png = common.RESULTS / f"{name}.png"
     plot(pooled, png)
     if os.environ.get("OUT") and png.exists():
