@@ -143,6 +143,8 @@ case "$STAGE" in
     ;;
   K)  # issues 23 and 24 on the GPU: the contact planner (8192 seeds) and MJX validation
     run planner_contacts 150 python3 "$R/benchmarks/bench_planner.py" --gpu --no-anneal --budget 120
+    run validate 420 python3 "$R/benchmarks/bench_validate.py" --batch 512 --backend mjx \
+        --throughput 8192 --throughput-batch 4096 --repeats 2 --compare-equal --budget 380
     ;;
   H)  # issue 20: every workload, both sources, CPU baselines, the 10^7 batch
     run engine_gpu 540 python3 "$R/benchmarks/bench_engine_gpu.py" --repeats 3 --name engine_gpu
