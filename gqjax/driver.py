@@ -53,7 +53,8 @@ def default_chunk(bytes_per_grasp: int, reserved_bytes: int = 0) -> int:
     number of devices the batch is spread over (:mod:`gqjax.sharding`)."""
     from gqjax import sharding
 
-    budget = max(device_budget_bytes() - int(reserved_bytes), device_budget_bytes() // 4)
+    total = device_budget_bytes()
+    budget = max(total - int(reserved_bytes), total // 4)
     n = max(1, budget // max(int(bytes_per_grasp), 1))
     n = 1 << int(math.floor(math.log2(n)))
     return int(min(max(n, MIN_CHUNK), MAX_CHUNK)) * len(sharding.devices())
@@ -74,7 +75,8 @@ def _pad_rows(part, size):
 
 
 def run_chunked(fn: Callable, args: Sequence, batch: int, *, chunk_size: Optional[int],
-                bytes_per_grasp: int, progress: Optional[Callable[[int, int], None]] = None):
+                bytes_per_grasp: int, progress: Optional[Callable[[int, int], None]] = None,
+                reserved_bytes: int = 0):
     """Apply ``fn`` (vmapped over axis 0 of every arg) chunk by chunk.
 
     Args:
@@ -85,12 +87,14 @@ def run_chunked(fn: Callable, args: Sequence, batch: int, *, chunk_size: Optiona
       chunk_size: grasps per chunk; None derives it from device memory.
       bytes_per_grasp: working-set estimate used for the default.
       progress: optional ``progress(done, total)`` called after every chunk.
+      reserved_bytes: device memory the solver takes whatever the chunk
+        (left out of the default chunk's budget).
     Returns:
       ``fn``'s output for the whole batch.
     """
     if is_traced(args) or batch == 0:
         return fn(*args)
-    chunk = chunk_size or default_chunk(bytes_per_grasp)
+    chunk = chunk_size or default_chunk(bytes_per_grasp, reserved_bytes)
     if chunk < 1:
         raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
     if batch <= chunk:
@@ -116,14 +120,14 @@ def run_chunked(fn: Callable, args: Sequence, batch: int, *, chunk_size: Optiona
 
 def solve_with_retry(make_fn: Callable, cfg, resolve: Callable, args: Sequence, batch: int, *,
                      chunk_size, bytes_per_grasp: Callable, progress=None, retries: int,
-                     growth: int, capacity_flag: int):
+                     growth: int, capacity_flag: int, reserved_bytes: int = 0):
     """Run a solver, then re-run rows that overflowed their buffers.
 
     Args:
       make_fn: ``rc -> fn(*args)`` batched solver for a resolved config.
       cfg: the user's :class:`gqjax.Config`.
       resolve: ``cfg -> rc``.
-      args, batch, chunk_size, progress: as :func:`run_chunked`.
+      args, batch, chunk_size, progress, reserved_bytes: as :func:`run_chunked`.
       bytes_per_grasp: ``rc -> bytes`` working-set estimate.
       retries, growth: how often, and by what factor, to grow the buffers.
       capacity_flag: the Status bit that marks an overflow.
@@ -132,7 +136,8 @@ def solve_with_retry(make_fn: Callable, cfg, resolve: Callable, args: Sequence, 
     """
     rc = resolve(cfg)
     out = run_chunked(make_fn(rc), args, batch, chunk_size=chunk_size,
-                      bytes_per_grasp=bytes_per_grasp(rc), progress=progress)
+                      bytes_per_grasp=bytes_per_grasp(rc), progress=progress,
+                      reserved_bytes=reserved_bytes)
     if is_traced(args) or batch == 0:
         return out
     for _ in range(retries):
@@ -143,7 +148,8 @@ def solve_with_retry(make_fn: Callable, cfg, resolve: Callable, args: Sequence, 
         rc = resolve(cfg)
         idx = jnp.asarray(rows)
         sub = run_chunked(make_fn(rc), [a[idx] for a in args], int(rows.size),
-                          chunk_size=None, bytes_per_grasp=bytes_per_grasp(rc))
+                          chunk_size=None, bytes_per_grasp=bytes_per_grasp(rc),
+                          reserved_bytes=reserved_bytes)
         out = jax.tree_util.tree_map(lambda o, r: o.at[idx].set(r), out, sub)
     return out
 

@@ -277,15 +277,12 @@ def _solve(make_fn, cfg, resolve, flat, B, chunk_size, progress, *, label_bytes,
         be = engine.backend_for(rc.backend, contacts=contacts, summands=summands)
         return solver_bytes(rc, be, label_bytes) + extra_bytes
 
-    if chunk_size is None and not driver.is_traced(flat):
-        rc = resolve(cfg)
-        be = engine.backend_for(rc.backend, contacts=contacts, summands=summands)
-        chunk_size = driver.default_chunk(bytes_per_grasp(rc), solver_reserved_bytes(be))
+    be = engine.backend_for(cfg.backend, contacts=contacts, summands=summands)
     return driver.solve_with_retry(
         make_fn, cfg, resolve, flat, B, chunk_size=chunk_size,
         bytes_per_grasp=bytes_per_grasp,
         progress=progress, retries=cfg.capacity_retries, growth=defaults.CAPACITY_GROWTH,
-        capacity_flag=int(Status.CAPACITY))
+        capacity_flag=int(Status.CAPACITY), reserved_bytes=solver_reserved_bytes(be))
 
 
 def _reshape(q: Quality, batch_shape) -> Quality:

@@ -464,7 +464,9 @@ def _task_quality(points, normals, model, task_data, kind, *, mask, tol, max_ite
         make_fn, b.config, b.resolve, b.flat, b.size, chunk_size=chunk_size,
         bytes_per_grasp=bytes_per_grasp,
         progress=progress, retries=b.config.capacity_retries, growth=defaults.CAPACITY_GROWTH,
-        capacity_flag=int(Status.CAPACITY))
+        capacity_flag=int(Status.CAPACITY),
+        reserved_bytes=metrics.solver_reserved_bytes(
+            engine.backend_for(b.config.backend, contacts=m)))
     return metrics._reshape(out, b.batch_shape)
 
 

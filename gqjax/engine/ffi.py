@@ -103,12 +103,6 @@ def _register(platform: str) -> None:
     _registered.add(key)
 
 
-def workspace_bytes(facets: int, vertices: int, horizon: int, visible: int) -> int:
-    """One grasp's solver workspace in bytes (kernels/engine/solver.hpp)."""
-    return int(_engine_ext.workspace_bytes(int(facets), int(vertices), int(horizon),
-                                           int(visible)))
-
-
 class Params(NamedTuple):
     """The call's runtime parameters (layout: kernels/engine/handler.hpp)."""
 

@@ -3,7 +3,6 @@
 #include <nanobind/nanobind.h>
 
 #include "xla/ffi/api/c_api.h"
-#include "handler.hpp"
 
 namespace nb = nanobind;
 
@@ -25,11 +24,4 @@ NB_MODULE(_engine_ext, m) {
   cpu["points"] = capsule(GqPointsCpu);
   cpu["minkowski"] = capsule(GqMinkowskiCpu);
   m.attr("cpu_handlers") = cpu;
-  m.def("workspace_bytes",
-        [](int facets, int vertices, int horizon, int visible) {
-          gqeng::Settings s{};
-          s.facets = facets; s.vertices = vertices; s.horizon = horizon; s.visible = visible;
-          return gqeng::Workspace::bytes(gqeng::sizes_of(s));
-        },
-        "Bytes of one grasp's solver workspace for (facets, vertices, horizon, visible).");
 }
