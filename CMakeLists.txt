@@ -72,7 +72,7 @@ if(GQJAX_FFI_FOUND EQUAL 0 AND EXISTS "${GQJAX_FFI_INCLUDE}/xla/ffi/api/ffi.h")
   if(NOT GQJAX_CUDA STREQUAL "OFF")
     if(NOT DEFINED CMAKE_CUDA_COMPILER AND NOT DEFINED ENV{CUDACXX})
       execute_process(
-        COMMAND "${Python_EXECUTABLE}" "${CMAKE_CURRENT_SOURCE_DIR}/gqjax/engine/cuda_build.py" --nvcc
+        COMMAND "${Python_EXECUTABLE}" "${CMAKE_CURRENT_SOURCE_DIR}/src/gqjax/engine/cuda_build.py" --nvcc
         OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE GQJAX_NVCC ERROR_QUIET)
       if(GQJAX_NVCC)
         set(CMAKE_CUDA_COMPILER "${GQJAX_NVCC}")

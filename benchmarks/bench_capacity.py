@@ -37,11 +37,11 @@ LARGE = {"capacity": 10240, "horizon": 1024, "visible": 1024}
 
 def peaks(p, n, model, cfg):
     """Largest buffer high-water marks over the batch (solver diagnostics)."""
-    from gqjax import metrics
+    from gqjax.metrics import gws as metrics
 
     b = metrics.prepare_contacts(p, n, model, mask=None, tol=None, max_iters=None, config=cfg)
     rc = b.resolve(b.config)
-    _, sol = jax.jit(lambda *a: metrics.contact_quality(*a, model, rc))(*b.flat)
+    _, sol = jax.jit(lambda *a: metrics.contact_quality(*a, rc))(*b.flat)
     return {k: int(np.max(np.asarray(sol.diagnostics[k])))
             for k in ("peak_facets", "peak_horizon", "peak_visible")}
 

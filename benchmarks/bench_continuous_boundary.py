@@ -70,7 +70,7 @@ import trimesh  # noqa: E402
 from scipy.spatial import ConvexHull  # noqa: E402
 
 import gqjax  # noqa: E402
-from gqjax import continuous_boundary as cb  # noqa: E402
+from gqjax.baselines import continuous_boundary as cb
 
 from common import RESULTS, environment, table, write_result  # noqa: E402
 

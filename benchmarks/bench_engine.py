@@ -48,7 +48,7 @@ TARGETS = {"l1_m4_k8": 1e6, "exact_l1_m4": 1e6, "exact_linf_m5": 1e5}
 
 
 def qhull_value(w):
-    from gqjax.reference import qhull_quality
+    from gqjax.baselines.reference import qhull_quality
 
     return qhull_quality(w).value
 
@@ -79,9 +79,9 @@ def time_baselines(points, normals, model, n_single, pool_size):
     if not ws:
         return {"note": "L-inf wrench sets are Minkowski sums of k^m points; no Qhull run"}
     try:
-        from gqjax import reference
+        from gqjax.baselines import reference
     except Exception as exc:  # extension missing
-        return {"error": f"gqjax.reference unavailable: {exc}"}
+        return {"error": f"gqjax.baselines.reference unavailable: {exc}"}
     single = ws[:n_single]
     t0 = time.perf_counter()
     for w in single:
@@ -116,7 +116,9 @@ def distance_phase_fn(model, tol, B, m):
     import jax.numpy as jnp
 
     import gqjax
-    from gqjax import distance, hull_growth, quality, support, wrench
+    from gqjax import distance, hull_growth, quality
+    from gqjax.wrench import support
+    from gqjax.wrench import cones as wrench
 
     cfg = gqjax.Config(tol=tol).resolve(jnp.float32, exact=not model.linearized,
                                         generators=m * (model.edges if model.linearized else 0))

@@ -18,7 +18,8 @@ import numpy as np
 import trimesh
 
 import gqjax
-from gqjax import reference, wrench
+from gqjax.baselines import reference
+from gqjax.wrench import cones as wrench
 
 from common import environment
 

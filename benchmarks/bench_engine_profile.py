@@ -123,7 +123,7 @@ def profile_workload(spec, args, rng) -> dict:
     import jax.numpy as jnp
 
     import gqjax
-    from gqjax import metrics
+    from gqjax.metrics import gws as metrics
 
     name, m, cone, norm, mu, tol = spec
     B = args.batch
@@ -142,8 +142,8 @@ def profile_workload(spec, args, rng) -> dict:
 
     def raw(rc):
         def call():
-            return metrics._contacts_batched(*b.flat, b.torque_scale, b.center, b.soft, rc=rc,
-                                             cone=model.cone, norm=model.norm)
+            # The pure-JAX engine (this profile is of its lanes design).
+            return metrics._contacts_batched(*b.flat, None, rc=rc, backend="jax")
         return call
 
     t = common.time_call(lambda: gqjax.ferrari_canny(P, N, model, tol=tol).value,
@@ -167,8 +167,7 @@ def profile_workload(spec, args, rng) -> dict:
         row = {"lanes": rc.lanes or lanes0, "facets": rc.facets, "horizon": rc.horizon,
                "timing": t, "grasps_per_s": B / t["median_s"], **_summary(call())}
         if label == "default":
-            lowered = metrics._contacts_batched.lower(*b.flat, b.torque_scale, b.center, b.soft,
-                                                      rc=rc, cone=model.cone, norm=model.norm)
+            lowered = metrics._contacts_batched.lower(*b.flat, None, rc=rc, backend="jax")
             row["hlo"] = _hlo_stats(lowered.compile())
             if args.trace:
                 row["trace"] = _trace_summary(call)

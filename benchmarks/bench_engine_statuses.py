@@ -72,7 +72,8 @@ def status_rates(gqjax, meshes, n):
 def buffer_peaks(gqjax, bottle):
     import jax.numpy as jnp
 
-    from gqjax import engine, metrics
+    from gqjax import engine
+    from gqjax.metrics import gws as metrics
 
     rows = []
     for name, m, cone, norm, mu, tol in PEAK_CASES:
@@ -88,10 +89,10 @@ def buffer_peaks(gqjax, bottle):
             gen = m * (model.edges if model.linearized else 0)
             rc = gqjax.Config(tol=tol).resolve(np.float32, exact=not model.linearized,
                                                generators=gen)
-            _, _, prm = metrics.engine_call(rc, contacts=m, norm=norm)
+            _, _, prm = engine.call_args(rc, contacts=m, norm=norm)
             _, sol = metrics.contact_quality(jnp.asarray(p), jnp.asarray(nrm),
                                              jnp.ones((B, m), bool),
-                                             jnp.full((B, m), mu, jnp.float32), model, None,
+                                             model.per_grasp((B,), m, jnp.float32), None,
                                              backend="ffi", params=prm)
             d = {k: np.asarray(v) for k, v in sol.diagnostics.items()}
             rows.append(dict(workload=name, source=source, grasps=B,

@@ -1,7 +1,7 @@
 """Object wrench space metric: seed 000 (Liu & Carpin 2016) Section 7.2, Figs. 8-9.
 
 One object (the cereal box of ../shared/meshes, a trimesh box if absent), its
-OWS computed once (``gqjax.object_wrench_space``: face-normal cones,
+OWS computed once (``gqjax.metrics.object_wrench_space``: face-normal cones,
 ``--cone-samples`` unit forces on each cone's boundary plus its axis; its hull
 vertex count is recorded), and ``--grasps`` force-closure grasps of 4 contacts
 (Ferrari-Canny Q > 1e-6, so that none sits on the force-closure boundary)
@@ -14,7 +14,7 @@ Methods of Fig. 8 (time per grasp):
 
 1. ``brute_force``: scipy Qhull of the GWS + Eqs. 8-9 over all (vertex, facet)
    pairs (numpy);
-2. ``cpp_pqhows``: the C++ PQHOWS reference (``gqjax.reference.pqh_ows``);
+2. ``cpp_pqhows``: the C++ PQHOWS reference (``gqjax.baselines.reference.pqh_ows``);
    ``cpp_brute_force`` is the same C++ code with the complete hull;
 3. ``ellipsoid_quickhull``: Borst et al.: map W by ``L^-1`` (``A = L L^T``,
    the OWS's centred minimum-volume enclosing ellipsoid) and take the
@@ -52,32 +52,28 @@ import time
 import warnings
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
-import numpy as np  # noqa: E402
-
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-import jax  # noqa: E402
+from benchmarks import cpu_setup  # noqa: E402,F401  (one BLAS thread, float64; before numpy)
 
-jax.config.update("jax_enable_x64", True)
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
 
 import trimesh  # noqa: E402
 from scipy.linalg import solve_triangular  # noqa: E402
 from scipy.spatial import ConvexHull  # noqa: E402
 
 import gqjax  # noqa: E402
-from gqjax import contacts  # noqa: E402
-from gqjax.object_wrench_space import (borst_ellipsoid, ellipsoid_task_quality,  # noqa: E402
+from gqjax.geometry import mesh as contacts
+from gqjax.metrics.object_wrench_space import (borst_ellipsoid, ellipsoid_task_quality,  # noqa: E402
                                        object_wrench_space, ows_quality)
 
 from benchmarks import common  # noqa: E402
 
 try:
-    from gqjax import reference as REF  # noqa: E402
+    from gqjax.baselines import reference as REF
 except ImportError:  # C++ extension not built on this machine
     REF = None
 

@@ -4,7 +4,7 @@ Random grasps with 4 contacts on a bar (a long thin box; uniformly sampled
 surface points, inward face normals, friction 0.5, k-edge pyramids, l1 GWS,
 torque scale 1/radius about the bar's centre).  For every grasp we run
 
-* PQHGWS (``gqjax.reference.pqh_gws``, the partial hull),
+* PQHGWS (``gqjax.baselines.reference.pqh_gws``, the partial hull),
 * the same C++ code building the complete hull (``quickhull_gws``),
 * the scipy Qhull baseline (``qhull_quality``: full hull + exact distance for
   non-force-closure grasps), and scipy's ``ConvexHull`` alone,
@@ -34,25 +34,21 @@ import sys
 import time
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
-import numpy as np  # noqa: E402
-
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-import jax  # noqa: E402
+from benchmarks import cpu_setup  # noqa: E402,F401  (one BLAS thread, float64; before numpy)
 
-jax.config.update("jax_enable_x64", True)
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
 
 import trimesh  # noqa: E402
 from scipy.spatial import ConvexHull  # noqa: E402
 
 import gqjax  # noqa: E402
-from gqjax import reference as R  # noqa: E402
-from gqjax.wrench import contact_basis, rim_coefficients  # noqa: E402
+from gqjax.baselines import reference as R
+from gqjax.wrench.cones import contact_basis, rim_coefficients  # noqa: E402
 
 from benchmarks import common  # noqa: E402
 

@@ -65,7 +65,8 @@ import jax.numpy as jnp  # noqa: E402
 from benchmarks.common import RESULTS, environment, write_result  # noqa: E402
 
 import gqjax  # noqa: E402
-from gqjax import defaults, hands, surface as surface_lib  # noqa: E402
+from gqjax import defaults, hands
+from gqjax.geometry import surface as surface_lib
 from gqjax.plan import (DISTINCT_TOL_REL, ascent, distinct_grasps, local_surface,  # noqa: E402
                         plan_contacts, plan_hand)
 from gqjax.plan import contact_planner as CP  # noqa: E402

@@ -3,7 +3,7 @@
 1. **Metric vs simulation.** On each object -- a 10 x 6 x 6 cm box and the
    five shared meshes of ../shared/meshes (bottle, can, cereal, lemon,
    milk) when present -- three grasp sets are simulated with
-   ``gqjax.validate.simulate`` (protocol in its module doc; balanced squeeze
+   ``gqjax.sim.validate.simulate`` (protocol in its module doc; balanced squeeze
    unless ``--squeeze-mode equal``):
 
    * ``random``: ``--grasps`` uniform surface samples of ``--contacts``
@@ -15,7 +15,7 @@
      hand mode (``simulate(..., hand=...)``).
 
    Each grasp also gets Q1 (8-edge pyramids, L1), the exact-cone Q and
-   Q_OWS (``gqjax.object_wrench_space.ows_quality``). Reported per object
+   Q_OWS (``gqjax.metrics.object_wrench_space.ows_quality``). Reported per object
    and set and pooled per set: success rate by metric decile, Spearman of
    each metric with success and with minus the worst displacement, success
    of force-closure grasps (Q1 > 0) in the top Q1 decile, success of
@@ -135,7 +135,7 @@ def metrics(mesh, points, normals, friction, wanted):
     attempt("exact", lambda: gqjax.ferrari_canny(points, normals, exact).value)
 
     def ows():
-        from gqjax.object_wrench_space import object_wrench_space, ows_quality
+        from gqjax.metrics.object_wrench_space import object_wrench_space, ows_quality
         verts = object_wrench_space(mesh, friction, center=np.asarray(l1.center),
                                     torque_scale=float(l1.torque_scale))
         return ows_quality(points, normals, l1, verts).value
@@ -214,7 +214,7 @@ def breakdown(mesh, m, batch, steps, friction):
     import jax.numpy as jnp
     from mujoco import mjx
 
-    from gqjax import validate
+    from gqjax.sim import validate
 
     rng = np.random.default_rng(1)
     pts, nrm = random_grasps(mesh, batch, m, rng)
@@ -337,7 +337,7 @@ def main():
     m, mu = args.contacts, args.friction
     name = args.name or ("validate_quick" if q else "validate")
 
-    from gqjax import validate
+    from gqjax.sim import validate
 
     t_start = time.perf_counter()
     rng = np.random.default_rng(args.seed)

@@ -37,9 +37,9 @@ else
   echo "pip build failed; building the extension with cmake into the source tree"
   tail -3 "$OUT/pip.log"
   { cmake -S "$R" -B /tmp/gqjax_build -G Ninja -DPython_EXECUTABLE="$(command -v python3)" $CMAKE_ARGS \
-      && cmake --build /tmp/gqjax_build && cp /tmp/gqjax_build/_*.so "$R/gqjax/"; } \
+      && cmake --build /tmp/gqjax_build && cp /tmp/gqjax_build/_*.so "$R/src/gqjax/"; } \
       > "$OUT/cmake.log" 2>&1 && echo "extension built in tree" || tail -5 "$OUT/cmake.log"
-  export PYTHONPATH="$R${PYTHONPATH:+:$PYTHONPATH}"
+  export PYTHONPATH="$R/src${PYTHONPATH:+:$PYTHONPATH}"
 fi
 # The shared meshes (../shared beside the checkout) travel in .gl/meshes.
 if [ -d "$R/.gl/meshes" ] && [ ! -d "$R/../shared/meshes" ]; then

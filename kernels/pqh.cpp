@@ -10,6 +10,7 @@
 #include <queue>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "min_norm_point.hpp"
@@ -525,20 +526,28 @@ void check_args(int n, int d) {
                                 "], got " + std::to_string(d));
 }
 
+// Runs f(std::integral_constant<int, D>{}) for the runtime dimension d in
+// [2, kMaxDim]: every algorithm is a template on D (fixed-size vectors on the
+// stack), and this is the one place where the runtime value picks the instance.
+template <class F>
+auto with_dim(int d, F&& f) {
+  switch (d) {
+    case 2: return f(std::integral_constant<int, 2>{});
+    case 3: return f(std::integral_constant<int, 3>{});
+    case 4: return f(std::integral_constant<int, 4>{});
+    case 5: return f(std::integral_constant<int, 5>{});
+    case 6: return f(std::integral_constant<int, 6>{});
+    case 7: return f(std::integral_constant<int, 7>{});
+    default: return f(std::integral_constant<int, kMaxDim>{});
+  }
+}
+
 }  // namespace
 
 Result gws_quality(const double* pts, int n, int d, bool partial) {
   check_args(n, d);
-  switch (d) {
-    case 1: return line_quality(pts, n, nullptr, 0, false);
-    case 2: return gws_impl<2>(pts, n, partial);
-    case 3: return gws_impl<3>(pts, n, partial);
-    case 4: return gws_impl<4>(pts, n, partial);
-    case 5: return gws_impl<5>(pts, n, partial);
-    case 6: return gws_impl<6>(pts, n, partial);
-    case 7: return gws_impl<7>(pts, n, partial);
-    default: return gws_impl<8>(pts, n, partial);
-  }
+  if (d == 1) return line_quality(pts, n, nullptr, 0, false);
+  return with_dim(d, [&](auto D) { return gws_impl<decltype(D)::value>(pts, n, partial); });
 }
 
 Result ows_quality(const double* pts, int n, int d, const double* ows, int m, int ows_d,
@@ -548,44 +557,22 @@ Result ows_quality(const double* pts, int n, int d, const double* ows, int m, in
   if (ows_d != d)
     throw std::invalid_argument("OWS vertices have dimension " + std::to_string(ows_d) +
                                 ", wrenches " + std::to_string(d));
-  switch (d) {
-    case 1: return line_quality(pts, n, ows, m, true);
-    case 2: return ows_impl<2>(pts, n, ows, m, brute_force);
-    case 3: return ows_impl<3>(pts, n, ows, m, brute_force);
-    case 4: return ows_impl<4>(pts, n, ows, m, brute_force);
-    case 5: return ows_impl<5>(pts, n, ows, m, brute_force);
-    case 6: return ows_impl<6>(pts, n, ows, m, brute_force);
-    case 7: return ows_impl<7>(pts, n, ows, m, brute_force);
-    default: return ows_impl<8>(pts, n, ows, m, brute_force);
-  }
+  if (d == 1) return line_quality(pts, n, ows, m, true);
+  return with_dim(d, [&](auto D) {
+    return ows_impl<decltype(D)::value>(pts, n, ows, m, brute_force);
+  });
 }
 
 HullExport full_hull(const double* pts, int n, int d) {
   check_args(n, d);
   if (d < 2) throw std::invalid_argument("full_hull needs d >= 2");
-  switch (d) {
-    case 2: return full_hull_impl<2>(pts, n);
-    case 3: return full_hull_impl<3>(pts, n);
-    case 4: return full_hull_impl<4>(pts, n);
-    case 5: return full_hull_impl<5>(pts, n);
-    case 6: return full_hull_impl<6>(pts, n);
-    case 7: return full_hull_impl<7>(pts, n);
-    default: return full_hull_impl<8>(pts, n);
-  }
+  return with_dim(d, [&](auto D) { return full_hull_impl<decltype(D)::value>(pts, n); });
 }
 
 MinNormOut min_norm_point(const double* pts, int n, int d) {
   check_args(n, d);
-  switch (d) {
-    case 1: return min_norm_line(pts, n);
-    case 2: return min_norm_impl<2>(pts, n);
-    case 3: return min_norm_impl<3>(pts, n);
-    case 4: return min_norm_impl<4>(pts, n);
-    case 5: return min_norm_impl<5>(pts, n);
-    case 6: return min_norm_impl<6>(pts, n);
-    case 7: return min_norm_impl<7>(pts, n);
-    default: return min_norm_impl<8>(pts, n);
-  }
+  if (d == 1) return min_norm_line(pts, n);
+  return with_dim(d, [&](auto D) { return min_norm_impl<decltype(D)::value>(pts, n); });
 }
 
 double distance_tolerance(const double* pts, int n, int d) {

@@ -62,15 +62,38 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs",
 jax.config.update("jax_persistent_cache_min_entry_size_bytes",
                   int(os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"]))
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+DATA = Path(__file__).resolve().parent / "data"
 
 
 @pytest.fixture(scope="session")
-def shared_dir():
-    """The project's shared data folder (../shared), or skip when absent."""
-    if not SHARED.is_dir():
-        pytest.skip("../shared is absent (fresh clone)")
-    return SHARED
+def object_meshes():
+    """Five small household-like meshes the suite builds (helpers.object_meshes):
+    two open (bottle, can), one with zero-area faces (cereal)."""
+    from helpers import object_meshes as build
+
+    return build()
+
+
+@pytest.fixture(scope="session")
+def shadow_hand_dir(tmp_path_factory):
+    """The Shadow Hand MJCF (tests/data/shadow_hand) with a small box written
+    in place of every STL it names (the 1.7 MB of real meshes are not shipped)."""
+    import re
+    import shutil
+
+    import trimesh
+
+    out = tmp_path_factory.mktemp("shadow_hand")
+    for f in (DATA / "shadow_hand").glob("*.xml"):
+        shutil.copy(f, out / f.name)
+    (out / "stls").mkdir()
+    assets = (out / "shared_asset.xml").read_text()
+    for tag in re.findall(r"<mesh [^>]*>", assets):
+        name = re.search(r'file="([^"]+)"', tag).group(1)
+        scaled = 'scale="0.001' in tag          # millimetre meshes
+        size = 10.0 if scaled else 0.01         # a 1 cm box either way
+        trimesh.creation.box((size, size, size)).export(out / "stls" / name)
+    return out
 
 
 # Compiled programs are dropped after a test module only once a worker holds

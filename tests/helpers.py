@@ -6,7 +6,7 @@ import jax
 import numpy as np
 
 import gqjax
-from gqjax import reference
+from gqjax.baselines import reference
 
 
 def sphere_grasps(rng, n, m, radius=1.0):
@@ -102,3 +102,34 @@ def reference_quality(points, normals, model):
         values.append(r.value)
         statuses.append(int(r.status))
     return np.asarray(values), np.asarray(statuses)
+
+
+
+def object_meshes() -> dict:
+    """Five small household-like meshes (metres), built here so that the mesh
+    tests run in a clean clone: like ../shared/meshes, two are open (bottle,
+    can: no centre of mass, the loader falls back with a warning), one holds
+    zero-area faces (cereal), and the rest are watertight.
+
+    Returns:
+      name -> trimesh.Trimesh.
+    """
+    import trimesh
+
+    # Bottle: a revolved profile with an open mouth (not watertight).
+    profile = np.array([[0.0, 0.0], [0.027, 0.0], [0.028, 0.10], [0.012, 0.135],
+                        [0.011, 0.160]])
+    bottle = trimesh.creation.revolve(profile, sections=24)
+    # Can: a cylinder without its lids.
+    can = trimesh.creation.cylinder(radius=0.025, height=0.08, sections=32)
+    side = np.abs(can.face_normals[:, 2]) < 0.5
+    can = trimesh.Trimesh(can.vertices, can.faces[side], process=False)
+    # Cereal box with two zero-area faces (a repeated and a collinear corner).
+    box = trimesh.creation.box((0.1, 0.03, 0.15))
+    v = np.vstack([box.vertices, 0.5 * (box.vertices[0] + box.vertices[1])])
+    f = np.vstack([box.faces, [[0, 0, 1], [0, len(v) - 1, 1]]])
+    cereal = trimesh.Trimesh(v, f, process=False)
+    lemon = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    lemon.apply_scale((0.0225, 0.020, 0.020))
+    milk = trimesh.creation.box((0.044, 0.044, 0.16))
+    return {"bottle": bottle, "can": can, "cereal": cereal, "lemon": lemon, "milk": milk}

@@ -1,4 +1,4 @@
-"""Tests of gqjax.classic against NumPy / Qhull computations of the same measures."""
+"""Tests of gqjax.metrics.classic against NumPy / Qhull computations of the same measures."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from scipy.optimize import linprog
 from scipy.spatial import ConvexHull
 
 import gqjax
-from gqjax import classic
+from gqjax.metrics import classic
 
 RADIUS = 0.05
 
@@ -188,6 +188,33 @@ def test_gws_volume_l1_and_linf_match_qhull(grasps, model):
         assert v8[b] == pytest.approx(ConvexHull(M).volume, rel=1e-9)
 
 
+def test_gws_volume_qhull_failure_is_an_error_or_a_status(grasps, model, monkeypatch):
+    """A Qhull failure is never a placeholder volume (issue 26: it was 0.0)."""
+    import scipy.spatial
+
+    p, n = grasps
+    p, n = p[:3].copy(), n[:3].copy()
+    p[2, 0, 0] = np.nan
+    good = classic.gws_volume(p[:2], n[:2], model)
+    real = scipy.spatial.ConvexHull
+    calls = {"n": 0}
+
+    def flaky(P, *args, **kwargs):          # the 2nd grasp's hull (both tries) fails
+        calls["n"] += 1
+        if calls["n"] in (2, 3):
+            raise scipy.spatial.QhullError("QH6154 simulated failure")
+        return real(P, *args, **kwargs)
+
+    monkeypatch.setattr(scipy.spatial, "ConvexHull", flaky)
+    with pytest.raises(RuntimeError, match="grasp 1"):
+        classic.gws_volume(p, n, model)
+    calls["n"] = 0
+    v, status = classic.gws_volume(p, n, model, return_status=True)
+    assert v[0] == good[0] and status[0] == 0
+    assert v[1] == -np.inf and status[1] == int(gqjax.Status.DEGENERATE)
+    assert v[2] == -np.inf and status[2] == int(gqjax.Status.INVALID_INPUT)
+
+
 def test_gws_volume_flat_invalid_and_exact(grasps, model):
     p, n = grasps
     p, n = p[:2].copy(), n[:2].copy()
@@ -221,11 +248,10 @@ def radial(grasps, model):
     p, n = np.concatenate([p, p[:2]]), np.concatenate([n, n[:2]])
     dirs = classic._directions(jax.random.PRNGKey(0), 8, jnp.float64)
     rc = gqjax.Config().resolve(jnp.float64, exact=False, generators=24)
-    s, c = classic._model_frame(model, jnp.float64)
-    be, rc_static, params = gqjax.metrics.engine_call(rc, task_kind="polytope")
+    be, rc_static, params = gqjax.engine.call_args(rc, task_kind="polytope")
+    batched = model.replace(friction=0.5).per_grasp((8,), 4, jnp.float64)
     out = classic._radial_batched(jnp.asarray(p), jnp.asarray(n), jnp.ones((8, 4), bool),
-                                  jnp.asarray(np.full((8, 4), 0.5)), s, c, None, dirs, params,
-                                  rc=rc_static, cone=6, norm="l1", backend=be)
+                                  batched, dirs, params, rc=rc_static, backend=be)
     return p, n, np.asarray(dirs), out
 
 

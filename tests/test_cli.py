@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from gqjax import cli
-from gqjax.grasp_io import GraspSet, load_grasps, save_grasps
+from gqjax.cli import app as cli
+from gqjax.io.grasp_files import GraspSet, load_grasps, save_grasps
 
 
 def _box_grasps(path, friction=True):
@@ -162,7 +162,7 @@ def test_demo_end_to_end(tmp_path, capsys):
 
 @pytest.mark.parametrize("ext", ["obj", "stl", "ply", "glb", "off"])
 def test_mesh_formats_load(tmp_path, ext):
-    from gqjax.surface import builtin_object
+    from gqjax.geometry.surface import builtin_object
 
     box = builtin_object("box")
     path = tmp_path / f"box.{ext}"
@@ -177,7 +177,7 @@ def test_textured_obj_and_open_mesh_warning(tmp_path, capsys):
     import trimesh
     from PIL import Image
 
-    from gqjax.surface import builtin_object
+    from gqjax.geometry.surface import builtin_object
 
     box = builtin_object("box")
     uv = np.random.default_rng(0).random((len(box.vertices), 2))
@@ -210,7 +210,7 @@ def _one_line(err):
 
 
 def test_units_warning_names_the_likely_unit(tmp_path, capsys):
-    from gqjax.surface import builtin_object
+    from gqjax.geometry.surface import builtin_object
 
     big = builtin_object("box")
     big.apply_scale(25.0)                      # 2 m: a box in cm, read as metres
@@ -224,14 +224,14 @@ def test_units_warning_names_the_likely_unit(tmp_path, capsys):
     assert np.max(mesh.extents) == pytest.approx(0.02)
     tiny = builtin_object("box")
     tiny.apply_scale(1e-3)
-    from gqjax import contacts
+    from gqjax.geometry import mesh as contacts
     with pytest.warns(contacts.MeshScaleWarning, match="small"):   # the API warns too
         contacts.load_mesh(tiny)
 
 
 def test_contacts_off_the_surface_are_flagged(capsys):
-    from gqjax.grasp_io import GraspSet
-    from gqjax.surface import builtin_object
+    from gqjax.io.grasp_files import GraspSet
+    from gqjax.geometry.surface import builtin_object
 
     box = builtin_object("box")
     pts = np.array([[[0.03, 0, 0], [-0.03, 0, 0]],          # on the faces
@@ -415,7 +415,7 @@ def test_degenerate_mesh_in_a_fresh_process_prints_one_line_only(tmp_path):
 
 
 def test_sdf_grid_cache_round_trip(tmp_path, monkeypatch):
-    from gqjax.surface import builtin_object
+    from gqjax.geometry.surface import builtin_object
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     mesh = builtin_object("box")
@@ -432,7 +432,7 @@ def test_sdf_grid_cache_round_trip(tmp_path, monkeypatch):
 
 
 def _captured_figure(monkeypatch):
-    from gqjax import render
+    from gqjax.io import render
 
     got = {}
 
@@ -444,7 +444,7 @@ def _captured_figure(monkeypatch):
 
 
 def test_convergence_picture_best_never_below_median(monkeypatch):
-    from gqjax.render import render_convergence
+    from gqjax.io.render import render_convergence
 
     got = _captured_figure(monkeypatch)
     rng = np.random.default_rng(0)
@@ -467,8 +467,8 @@ def test_convergence_picture_best_never_below_median(monkeypatch):
 
 
 def test_grasp_picture_legend_units_and_hand(monkeypatch):
-    from gqjax.render import render_grasp
-    from gqjax.surface import builtin_object
+    from gqjax.io.render import render_grasp
+    from gqjax.geometry.surface import builtin_object
 
     got = _captured_figure(monkeypatch)
     pts = np.array([[0.03, 0, 0], [-0.03, 0, 0], [0, 0.02, 0]])
@@ -487,7 +487,7 @@ def test_validate_states_protocol_and_writes_results(tmp_path, capsys, monkeypat
     and degrees, MuJoCo contact parameters) and writes per-grasp results. The MJX
     program is stubbed (its physics is tests/test_validate.py's): the model, the
     squeeze LP and the settings are the real ones."""
-    from gqjax import validate
+    from gqjax.sim import validate
 
     calls = {}
 

@@ -19,7 +19,8 @@ from scipy.spatial.transform import Rotation
 
 import gqjax
 from gqjax import common_grasp as cg
-from gqjax.common_grasp import combinations, features, join, surface
+from gqjax.common_grasp import combinations, features, join
+from gqjax.common_grasp import regions as surface
 
 SCORE_BATCH = 128
 MU = 1.15

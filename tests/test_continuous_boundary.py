@@ -1,4 +1,4 @@
-"""Tests of gqjax.continuous_boundary (seed 002, Qiu & Kermani), CPU, float64.
+"""Tests of gqjax.baselines.continuous_boundary (seed 002, Qiu & Kermani), CPU, float64.
 
 Hand-derived values used below (mu = 0.3 unless stated):
 
@@ -23,7 +23,7 @@ Hand-derived values used below (mu = 0.3 unless stated):
 import numpy as np
 import pytest
 
-from gqjax import continuous_boundary as cb
+from gqjax.baselines import continuous_boundary as cb
 
 MU = 0.3
 LB = cb.PAPER_LOWER_BOUND

@@ -141,7 +141,7 @@ def test_tolerances_and_buffers_compile_nothing():
     p, n = sphere_grasps(rng, 8, 4)
     model = gqjax.GraspModel(friction=0.5, cone="exact")
     gqjax.ferrari_canny(p, n, model, tol=1e-4)
-    from gqjax import metrics
+    from gqjax.metrics import gws as metrics
     before = metrics._contacts_batched._cache_size()
     for cfg in (gqjax.Config(tol=1e-6), gqjax.Config(max_iters=80),
                 gqjax.Config(capacity=20000, horizon=2000, visible=2000)):

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from gqjax.grasp_io import GraspFileError, GraspSet, load_grasps, save_grasps
+from gqjax.io.grasp_files import GraspFileError, GraspSet, load_grasps, save_grasps
 
 
 def _grasps(rng, n=5, m=3, results=True):

@@ -142,8 +142,8 @@ def test_margins_are_zeroed_for_mjx():
     assert (h.sphere_radius == 0).sum() == 4          # the mesh's 4 vertices
 
 
-def test_shadow_hand_loads_into_mjx(shared_dir):
-    path = shared_dir / "hands" / "shadow_hand" / "reach.xml"
+def test_shadow_hand_loads_into_mjx(shadow_hand_dir):
+    path = shadow_hand_dir / "reach.xml"
     hand = hands.shadow_hand(path)
     assert hand.num_fingertips == 5 and hand.num_joints == 24
     # The floor plane of the scene is not part of the hand's collision geometry.

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 import gqjax
-from gqjax import Status, defaults, reference
+from gqjax import Status, defaults
+from gqjax.baselines import reference
 
 from helpers import (box_grasps, padded_wrench_sets, point_scale, reference_quality, rel_err,
                      sphere_grasps, wrench_scale)
@@ -154,7 +155,7 @@ def test_point_sets_float32(l1_sets):
     # Reference on the float32-rounded input, in float64.
     ref = np.array([_arbiter(W32[i, mask[i]].astype(np.float64)) for i in range(n)])
     # float32 distance phases stall with an open gap on ~3% of these rows
-    # (flagged DEGENERATE, bounds valid; see gqjax.quality._assemble).
+    # (flagged DEGENERATE, bounds valid; see README, "The engine and its two backends").
     _check_certified(q, ref, point_scale(W[:n], mask), F32_TOL, ulps=F32_BOUNDARY_ULPS,
                      max_degenerate=0.05)
 

@@ -115,7 +115,7 @@ def test_frame_and_soft_model_are_static_and_validated():
         gqjax.GraspModel(cone=8, norm="linf", soft_finger=0.005, soft_model="dexnet")
     # Metrics that would silently drop the frame refuse the model.
     p = np.array([[0.05, 0, 0], [-0.05, 0, 0], [0, 0.05, 0]])
-    with pytest.raises(ValueError, match="gqjax.peers"):
+    with pytest.raises(ValueError, match="gqjax.metrics.peers"):
         gqjax.ferrari_canny(p, -p, m)
 
 
@@ -127,3 +127,34 @@ def test_dexnet_soft_finger_columns():
     c = np.pi * 0.005 ** 2 * 0.4 * 1000.0
     np.testing.assert_allclose(W[0, 4], [0, 0, 0, 0, 0, c], atol=1e-15)
     np.testing.assert_allclose(W[0, 5], [0, 0, 0, 0, 0, -c], atol=1e-15)
+
+
+def test_generator_count_per_norm():
+    """The one generator-count formula (issue 26: metrics used k^m for
+    linf0, whose summands conv({0} U G_i D_i) hold k + 1 generators)."""
+    assert gqjax.GraspModel(cone=3, norm="l1").generator_count(2) == 6
+    assert gqjax.GraspModel(cone=3, norm="linf").generator_count(2) == 9
+    assert gqjax.GraspModel(cone=3, norm="linf0").generator_count(2) == 16
+    assert gqjax.GraspModel(cone=4, norm="linf0", soft_finger=0.01).generator_count(3) == 7 ** 3
+    assert gqjax.GraspModel(cone="exact").generator_count(4) == 0
+    assert gqjax.GraspModel(cone=8, norm="linf").generator_count(30) == int(1e9)
+
+
+def test_linf0_default_iterations_reach_every_generator():
+    """A linf0 grasp of 2 contacts x 3 edges has 16 generators: the default
+    insertion limit covers them, and the value is the reference's on the
+    explicit Minkowski sum with the origin in each summand."""
+    from gqjax import reference
+
+    model = gqjax.GraspModel(friction=0.7, cone=3, norm="linf0")
+    rc = gqjax.Config().resolve(np.float64, exact=False, generators=model.generator_count(2))
+    assert rc.max_iters >= 16
+    p = np.array([[0.03, 0.0, 0.0], [-0.03, 0.004, 0.0]])
+    n = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    q = gqjax.ferrari_canny(jnp.asarray(p), jnp.asarray(n), model)
+    sets = np.asarray(gqjax.contact_wrench_sets(jnp.asarray(p), jnp.asarray(n), model))
+    zero = np.zeros((2, 1, 6))
+    W = reference.minkowski_points(np.concatenate([zero, sets], axis=1))
+    ref = reference.pqh_gws(W)
+    assert not (int(q.status) & int(gqjax.Status.MAX_ITERATIONS))
+    assert abs(float(q.value) - ref.value) <= 1e-9 * max(1.0, abs(ref.value))

@@ -1,4 +1,4 @@
-"""Tests of gqjax.object_wrench_space: the OWS (seed 000 Eq. 6), Q_OWS (Eqs. 7-9),
+"""Tests of gqjax.metrics.object_wrench_space: the OWS (seed 000 Eq. 6), Q_OWS (Eqs. 7-9),
 ellipsoid task sets and Borst et al.'s enclosing ellipsoid.
 
 Compilation dominates on CPU, so every engine call here uses one shape: 24
@@ -21,10 +21,10 @@ from scipy.spatial import ConvexHull
 import gqjax
 import importlib
 
-# gqjax.object_wrench_space is also the name of the contract function, which
+# gqjax.metrics.object_wrench_space is also the name of the contract function, which
 # the package re-exports; the module itself comes from importlib.
-ows_mod = importlib.import_module("gqjax.object_wrench_space")
-from gqjax.object_wrench_space import (borst_ellipsoid, ellipsoid_task_quality,
+ows_mod = importlib.import_module("gqjax.metrics.object_wrench_space")
+from gqjax.metrics.object_wrench_space import (borst_ellipsoid, ellipsoid_task_quality,
                                        object_wrench_space, object_wrench_space_points,
                                        ows_quality)
 
@@ -202,8 +202,9 @@ def test_ows_non_watertight_falls_back_to_centroid(sphere_mesh, tmp_path):
     np.testing.assert_allclose(pts, ref, atol=1e-15)
 
 
-def test_ows_shared_mesh_loads_from_path(shared_dir, tmp_path):
-    path = shared_dir / "meshes" / "cereal.stl"
+def test_ows_mesh_loads_from_path(object_meshes, tmp_path):
+    path = tmp_path / "lemon.stl"
+    object_meshes["lemon"].export(path)
     V = object_wrench_space(path, MU, torque_scale="radius", cone_samples=3, cache_dir=tmp_path)
     assert V.ndim == 2 and V.shape[1] == 6 and len(V) > 100
     assert np.all(np.isfinite(V))
@@ -271,9 +272,7 @@ def test_ows_quality_flags_invalid_rows_only(ows_result):
 
 
 def test_ows_quality_matches_cpp_reference(grasps, model, ows, ows_result):
-    reference = pytest.importorskip("gqjax.reference")
-    if not (hasattr(reference, "pqh_ows") and hasattr(reference, "brute_force_ows")):
-        pytest.skip("gqjax.reference has no pqh_ows/brute_force_ows yet")
+    from gqjax.baselines import reference
     p, n, mask = grasps
     q = ows_result
     for b in range(23):

@@ -3,7 +3,7 @@
 ``dexnet_reference`` and ``graspit_reference`` below are written from the
 peers' published descriptions (issue 21): numpy for the frames and wrenches,
 scipy's Qhull for the hulls, scipy's NNLS for Dex-Net's QPs.  They share no
-code with :mod:`gqjax.peers` (which uses gqjax's engine for the hull and its
+code with :mod:`gqjax.metrics.peers` (which uses gqjax's engine for the hull and its
 own Wolfe solver for the QPs).
 
 Every engine solve runs in batches of 16 grasps with 4 contact slots
@@ -22,7 +22,8 @@ import scipy.spatial
 import trimesh
 
 import gqjax
-from gqjax import defaults, peers
+from gqjax import defaults
+from gqjax.metrics import peers
 
 from helpers import box_grasps, mesh_grasps, rel_err, sphere_grasps
 
@@ -257,9 +258,9 @@ def test_bad_input_is_refused_clearly():
 
 
 def test_score_command_writes_the_peers_number(tmp_path):
-    from gqjax import cli
-    from gqjax.grasp_io import GraspSet, load_grasps, save_grasps
-    from gqjax.surface import builtin_object
+    from gqjax.cli import app as cli
+    from gqjax.io.grasp_files import GraspSet, load_grasps, save_grasps
+    from gqjax.geometry.surface import builtin_object
 
     rng = np.random.default_rng(3)
     p, nrm = box_grasps(rng, BATCH, 4, extents=(0.06, 0.04, 0.08))   # the built-in box

@@ -12,7 +12,8 @@ import jax
 import jax.numpy as jnp
 
 import gqjax
-from gqjax import hands, surface as S
+from gqjax import hands
+from gqjax.geometry import surface as S
 from gqjax.plan import (DISTINCT_TOL_REL, distinct_grasps, grasp_distance, plan_contacts,
                         plan_hand)
 from gqjax import defaults

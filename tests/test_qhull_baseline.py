@@ -1,4 +1,4 @@
-"""Tests of the scipy Qhull baseline (gqjax.qhull_baseline): analytic values,
+"""Tests of the scipy Qhull baseline (gqjax.baselines.qhull): analytic values,
 Qhull's flat-input errors handled explicitly, and the numpy Wolfe distance."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from gqjax import qhull_baseline as QB
+from gqjax.baselines import qhull as QB
 from gqjax.engine import Status
 
 

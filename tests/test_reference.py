@@ -1,11 +1,11 @@
-"""Tests of the exact C++ reference (gqjax.reference, kernels/): PQHGWS, the
+"""Tests of the exact C++ reference (gqjax.baselines.reference, kernels/): PQHGWS, the
 full-hull mode, PQHOWS and the Eqs. 8-9 brute force (seed 000).
 
 Accuracy criterion: values agree to 1e-9 relative to ``max(|Q|, 1e-3 S)``
 with S the largest wrench norm (the floor keeps near-zero qualities from
 demanding digits that rounding of a 6-D hull does not carry); force-closure
 flags must be identical.  The scipy Qhull baseline
-(:func:`gqjax.reference.qhull_quality`) is the independent oracle.
+(:func:`gqjax.baselines.reference.qhull_quality`) is the independent oracle.
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ import dataclasses
 import functools
 import itertools
 import zlib
-from pathlib import Path
 
 import jax
 import numpy as np
@@ -23,17 +22,15 @@ import trimesh
 from scipy.spatial import ConvexHull
 
 import gqjax
-from gqjax import qhull_baseline
-from gqjax import reference as R
+from gqjax.baselines import qhull as qhull_baseline
+from gqjax.baselines import reference as R
 from gqjax.engine import Status
-from gqjax.wrench import contact_basis, rim_coefficients
+from gqjax.wrench.cones import contact_basis, rim_coefficients
 
 # The wrench bases below must be float64 (tests/conftest.py enables x64 for the
 # whole suite; repeated here so this module is correct when run alone).
 jax.config.update("jax_enable_x64", True)
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-MESH_DIR = SHARED / "meshes"
 RTOL = 1e-9
 
 
@@ -93,12 +90,6 @@ def _primitive_meshes():
         "cylinder": trimesh.creation.cylinder(radius=0.03, height=0.12, sections=24),
         "capsule": trimesh.creation.capsule(height=0.1, radius=0.02),
     }
-
-
-def _shared_meshes():
-    if not MESH_DIR.is_dir():
-        return {}
-    return {p.stem: trimesh.load(p, force="mesh") for p in sorted(MESH_DIR.glob("*.stl"))}
 
 
 class Grasps:
@@ -211,10 +202,8 @@ def test_l1_grasps_match_qhull(name):
     assert 0 < n_fc < len(g.bases)
 
 
-def test_shared_mesh_grasps_match_qhull():
-    meshes = _shared_meshes()
-    if not meshes:
-        pytest.skip("shared meshes not available")
+def test_object_mesh_grasps_match_qhull(object_meshes):
+    meshes = object_meshes
     rng = np.random.default_rng(7)
     n_fc = n = 0
     for mesh in meshes.values():

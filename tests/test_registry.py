@@ -1,4 +1,4 @@
-"""Every public metric under jit, vmap, grad and float64 (gqjax.registry).
+"""Every public metric under jit, vmap, grad and float64 (gqjax.metrics.registry).
 
 One jitted program per metric computes the vmapped values and the vmapped
 gradients.  The values of the hull-solver metrics are checked against the
@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 import gqjax
-from gqjax import reference, registry
+from gqjax.baselines import reference
+from gqjax.metrics import registry
 
 from helpers import reference_quality, rel_err, sphere_grasps
 

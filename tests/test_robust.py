@@ -1,4 +1,4 @@
-"""Tests of gqjax.robust: perturbation statistics, determinism, convergence.
+"""Tests of gqjax.metrics.robust: perturbation statistics, determinism, convergence.
 
 Every engine call here has 4 contacts, the cone-6 model of
 tests/test_object_wrench_space.py, ``chunk_size=32`` with more than 16 rows
@@ -17,9 +17,9 @@ import pytest
 from scipy.spatial import ConvexHull
 
 import gqjax
-from gqjax import robust
-from gqjax.object_wrench_space import ellipsoid_task_quality
-from gqjax.robust import DEXNET_PRESET, perturb_contacts, robust_quality
+from gqjax.metrics import robust
+from gqjax.metrics.object_wrench_space import ellipsoid_task_quality
+from gqjax.metrics.robust import DEXNET_PRESET, perturb_contacts, robust_quality
 
 RADIUS = 0.05
 CHUNK = 32
@@ -109,7 +109,7 @@ def test_zero_noise_reproduces_the_nominal_quality(grasps, model):
     assert e[0] == pytest.approx(ref0, rel=1e-9)
     assert e[1] < 0
     try:
-        from gqjax import reference
+        from gqjax.baselines import reference
     except ImportError:
         reference = None
     if reference is not None:   # the exact signed distance of the non-force-closure grasp

@@ -16,7 +16,7 @@ SCRIPT = textwrap.dedent("""
     jax.config.update("jax_enable_x64", True)
     import numpy as np
     import gqjax
-    from gqjax import sharding
+    from gqjax.engine import sharding
     assert len(jax.devices()) == 8, jax.devices()
     rng = np.random.default_rng(0)
     # 16 grasps, m=4, k=8: the single-device solve is the suite's shared

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import gqjax
-from gqjax import support, wrench
+from gqjax.wrench import support
+from gqjax.wrench import cones as wrench
 
 from helpers import sphere_grasps
 

@@ -1,4 +1,4 @@
-"""Tests of gqjax.surface: mesh preparation, projection, normals, inside test, SDF."""
+"""Tests of gqjax.geometry.surface: mesh preparation, projection, normals, inside test, SDF."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,7 @@ import trimesh
 import jax
 import jax.numpy as jnp
 
-from gqjax import surface as S
+from gqjax.geometry import surface as S
 
 
 def _open_cylinder():
@@ -159,17 +159,19 @@ def test_open_mesh_is_oriented_outward_and_prepared():
     assert (np.sum(np.asarray(pm.surface.face_normals)[side] * radial, axis=1) > 0).all()
 
 
-def test_real_open_meshes_prepare(shared_dir):
+def test_real_open_meshes_prepare(object_meshes, tmp_path):
     for name in ("bottle", "can"):
-        pm = S.prepare_surface(shared_dir / "meshes" / f"{name}.stl")
+        path = tmp_path / f"{name}.stl"            # through the file loader, as users do
+        object_meshes[name].export(path)
+        pm = S.prepare_surface(path)
         assert not pm.watertight
         pts, _ = pm.sample(30, seed=0)
         pr = S.project_points(pm.surface, jnp.asarray(pts))
         assert float(jnp.max(pr.distance)) < 1e-9 * pm.size
 
 
-def test_degenerate_faces_are_dropped(shared_dir):
-    mesh = trimesh.load(shared_dir / "meshes" / "cereal.stl")
+def test_degenerate_faces_are_dropped(object_meshes):
+    mesh = object_meshes["cereal"]
     pm = S.prepare_surface(mesh)
     assert len(pm.face_index) < len(mesh.faces)
     assert (mesh.area_faces[pm.face_index] > 0).all()

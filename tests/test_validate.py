@@ -1,4 +1,4 @@
-"""Tests of gqjax.validate: the balanced squeeze, calibration grasps, MJX simulation.
+"""Tests of gqjax.sim.validate: the balanced squeeze, calibration grasps, MJX simulation.
 
 Compiled programs, shared by every test below: the squeeze LP once (its
 inputs are padded to 4 contacts and a batch of 8), and three MJX programs:
@@ -21,7 +21,8 @@ import pytest
 trimesh = pytest.importorskip("trimesh")
 pytest.importorskip("mujoco.mjx")
 
-from gqjax import defaults, validate  # noqa: E402
+from gqjax import defaults
+from gqjax.sim import validate
 
 EXTENTS = (0.1, 0.06, 0.06)
 HX, HY, HZ = np.asarray(EXTENTS) / 2

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import gqjax
-from gqjax import wrench
+from gqjax.wrench import cones as wrench
 
 
 def test_contact_wrench_sets_follow_the_documented_model():
