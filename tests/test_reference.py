@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import itertools
+import math
 import zlib
 
 import jax
@@ -26,6 +27,7 @@ from gqjax.baselines import qhull as qhull_baseline
 from gqjax.baselines import reference as R
 from gqjax.engine import Status
 from gqjax.wrench.cones import contact_basis, rim_coefficients
+from test_qhull_baseline import exact_sq_distance, near_boundary_rims
 
 # The wrench bases below must be float64 (tests/conftest.py enables x64 for the
 # whole suite; repeated here so this module is correct when run alone).
@@ -556,12 +558,8 @@ def test_float32_rounded_grasps_match_qhull():
         # DEGENERATE and its value still agrees.)
         n_drop += b.skipped > 0
         c = R.qhull_quality(W)
-        # Within ~1e-6 S of the boundary a non-force-closure value comes from
-        # two Wolfe implementations (min_norm_point.hpp, qhull_baseline.py)
-        # that agree only to ~1e-8 S on these ill-conditioned corrals; that is
-        # the distance phase, not the hull, so those rows are left out here.
-        if abs(c.value) <= 1e-6 * a.scale:
-            continue
+        # Near-boundary rows included: both distance phases are exact there
+        # (before the settle phase they agreed only to ~1e-8 S).
         n_cmp += 1
         assert rel_err(a.value, c.value, a.scale) <= RTOL, (a, c)
         assert a.force_closure == c.force_closure
@@ -639,14 +637,33 @@ def test_min_norm_point_cpp_matches_numpy():
         a = R.min_norm_point(P)
         b = qhull_baseline.min_norm_point(P)
         assert a.inside == b.inside
-        assert a.distance == pytest.approx(b.distance, rel=1e-11, abs=1e-13)
+        assert a.distance == pytest.approx(b.distance, rel=1e-13, abs=1e-13)
         if not a.inside:
+            # The settled gap is at the tolerance, not amplified by S/|x|.
             tol = R.distance_tolerance(P)
-            amp = max(1.0, np.max(np.linalg.norm(P, axis=1)) / a.distance)
-            assert a.lower <= a.distance and a.distance - a.lower <= 4 * tol * amp
+            assert a.lower <= a.distance and a.distance - a.lower <= 4 * tol
             assert a.converged
             np.testing.assert_allclose(a.weights @ P[a.corral], a.x, atol=1e-12)
             assert np.all(a.weights > 0) and a.weights.sum() == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 4, 5])
+def test_near_boundary_distance_is_exact(seed):
+    """Rims ~1e-8 S from the origin, float32-rounded (tests/test_qhull_baseline.py
+    builds them): the plain Wolfe iteration stopped there on a wrong face
+    with gaps ~1e-7 S; the settled value is the exact distance."""
+    P = near_boundary_rims(seed)
+    mn = R.min_norm_point(P)
+    want = math.sqrt(exact_sq_distance(P, mn.corral))
+    assert mn.converged and not mn.inside
+    assert mn.distance == pytest.approx(want, rel=1e-13)
+    assert mn.distance - mn.lower <= 4 * R.distance_tolerance(P)
+    for f in (R.pqh_gws, R.quickhull_gws):
+        r = f(P)
+        assert r.status == Status.CONVERGED | Status.NOT_FORCE_CLOSURE, r
+        assert r.value == pytest.approx(-want, rel=1e-13)
+        check_certificate(P, r)
+    assert R.qhull_quality(P).value == pytest.approx(-want, rel=1e-13)
 
 
 # ---------------------------------------------------------------------------

@@ -246,10 +246,13 @@ def boundary_rtol(dtype) -> float:
 
 # --- CPU reference and Qhull baselines (host code) ---------------------------
 # |Q| at or below REFERENCE_ZERO_ULPS_PER_DIM * d * eps * S counts as 0 (S =
-# the largest input norm), and the baselines' Wolfe solver stops at this
-# duality gap.  The same rule as the C++ reference (kernels/pqh.hpp,
-# kDistUlpsPerDim; tests/test_reference.py pins them equal) so that both
-# classify boundary grasps identically.
+# the largest input norm), and the baselines' float Wolfe phase stops at this
+# duality gap; the numpy solver then finishes in exact arithmetic and the
+# C++ one on refined points down to this gap (min_norm_point.hpp: the plain
+# phase's x is only accurate to eps * S, too coarse near the boundary).  The
+# same rule as the C++ reference (kernels/pqh.hpp, kDistUlpsPerDim;
+# tests/test_reference.py pins them equal) so that both classify boundary
+# grasps identically.
 REFERENCE_ZERO_ULPS_PER_DIM = 64.0
 # Wolfe's algorithm is finite; this cap (times n) only guards against
 # rounding-induced cycling.

@@ -7,8 +7,10 @@ the complete convex hull of the wrenches from ``scipy.spatial.ConvexHull``
 * origin strictly inside: ``Q = min_j o_j``, the least facet offset (Eqs. 3, 5);
 * otherwise: ``Q = -dist(0, W)``, the exact Euclidean distance from the origin
   to the hull, from :func:`min_norm_point` (Wolfe's algorithm, written here in
-  numpy independently of the C++ reference so the two cross-check); ``Q = 0``
-  when that distance is within the tolerance (origin on the boundary).
+  numpy independently of the C++ reference so the two cross-check, and
+  finished in exact rational arithmetic so that the distance is exact however
+  close the origin is); ``Q = 0`` when that distance is within the tolerance
+  (origin on the boundary).
 
 Qhull refuses flat input (``QH6154`` "initial simplex is flat", ``QH6214`` too
 few points for a simplex).  Such a wrench set has no interior, so its quality
@@ -21,6 +23,8 @@ Host code only: never import this from jitted modules.
 from __future__ import annotations
 
 import dataclasses
+import math
+from fractions import Fraction
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
@@ -38,9 +42,11 @@ class MinNormPoint:
       x: (d,) the point of conv(P) nearest the origin.
       distance: ``|x|``, an upper bound on ``dist(0, conv P)``.
       lower: certified lower bound ``max(0, min_i p_i.x / |x|)``.
-      iterations: major iterations.
+      iterations: major iterations (both phases, see :func:`min_norm_point`).
       inside: ``|x| <= zero_tol`` (origin in the hull to tolerance).
-      converged: the duality gap closed to tolerance.
+      converged: optimal: the numpy solver's exact certificate held (it is
+        False only if the iteration cap ran out); the C++ solver's settled
+        duality gap is within a few tolerances.
       corral: indices of the points whose convex combination is ``x``.
       weights: their weights (non-negative, sum 1).
     """
@@ -139,16 +145,167 @@ def _affine_minimizer(S: np.ndarray, rank_tol: float):
     return np.concatenate([[1.0 - a.sum()], a])
 
 
+class _ExactPoints:
+    """The rows of a float64 array as exact integers: ``P = N * 2**shift``.
+
+    Every float64 is an integer times a power of two, so one common shift
+    makes the whole array integral; rows are converted on demand because the
+    exact phase only touches the corral and the few points whose float test is
+    ambiguous (a Minkowski sum can hold 2**18 rows).
+    """
+
+    def __init__(self, P: np.ndarray):
+        self.P = P
+        mant, expo = np.frexp(P)
+        # mant * 2**53 is an integer below 2**53 in magnitude: exact in int64.
+        self._mant = (mant * 2.0 ** 53).astype(np.int64)
+        self._expo = expo.astype(np.int64) - 53
+        nz = self._mant != 0
+        self.shift = int(self._expo[nz].min()) if nz.any() else 0
+        self._rows: dict[int, tuple[int, ...]] = {}
+
+    def row(self, i: int) -> tuple[int, ...]:
+        r = self._rows.get(i)
+        if r is None:
+            r = tuple(int(m) << int(e - self.shift) if m else 0
+                      for m, e in zip(self._mant[i], self._expo[i]))
+            self._rows[i] = r
+        return r
+
+
+def _exact_affine_minimizer(rows: list[tuple[int, ...]]):
+    """Exact least-norm point of aff(rows) and its affine weights.
+
+    Solves ``(E^T E) a = -E^T s_0`` with ``E = [s_i - s_0]`` in rational
+    arithmetic (the normal equations are harmless when nothing is rounded).
+
+    Returns:
+      ``(X, den, mu)``: the point is ``X / den`` (integer vector, den > 0, in
+      the units of :class:`_ExactPoints`) and ``mu`` its Fraction weights
+      (sum 1); ``None`` if the rows are affinely dependent.
+    """
+    s0 = rows[0]
+    E = [tuple(a - b for a, b in zip(r, s0)) for r in rows[1:]]
+    K = len(E)
+    A = [[Fraction(sum(a * b for a, b in zip(E[i], E[j]))) for j in range(K)]
+         + [Fraction(-sum(a * b for a, b in zip(E[i], s0)))] for i in range(K)]
+    for c in range(K):  # Gauss-Jordan; any nonzero pivot is exact
+        piv = next((r for r in range(c, K) if A[r][c] != 0), None)
+        if piv is None:
+            return None
+        A[c], A[piv] = A[piv], A[c]
+        inv = 1 / A[c][c]
+        A[c] = [v * inv for v in A[c]]
+        for r in range(K):
+            if r != c and A[r][c] != 0:
+                f = A[r][c]
+                A[r] = [v - f * w for v, w in zip(A[r], A[c])]
+    a = [A[i][K] for i in range(K)]
+    mu = [1 - sum(a, Fraction(0))] + a
+    den = math.lcm(1, *(v.denominator for v in a))
+    num = [v.numerator * (den // v.denominator) for v in a]
+    X = tuple(den * s0[c] + sum(n * e[c] for n, e in zip(num, E)) for c in range(len(s0)))
+    return X, den, mu
+
+
+def _exact_wolfe(P: np.ndarray, corral, weights, max_iter: int):
+    """Wolfe's algorithm in exact rational arithmetic, warm-started.
+
+    Starts from the float phase's final corral and weights, settles them with
+    the exact affine minimizer (minor cycles if its weights are not all
+    positive) and takes major steps while some point has ``p.x < |x|^2``
+    exactly.  Exact Wolfe terminates with the true minimum-norm point; the
+    float phase only makes it short (usually no extra major step).
+
+    Args:
+      P: (n, d) float64 points.
+      corral: indices of the float phase's support points.
+      weights: their (positive) float weights.
+      max_iter: cap on the exact major steps.
+    Returns:
+      ``(x, xx, corral, weights, steps, optimal)``: the minimum-norm point
+      rounded to float64, ``|x|^2`` (exact, then rounded), the final corral and
+      its weights rounded to float64, the exact major steps taken, and whether
+      the optimality certificate ``min_j p_j.x >= |x|^2`` (or ``x = 0``) holds
+      exactly (False only if ``max_iter`` ran out).
+    """
+    ex = _ExactPoints(P)
+    eps = np.finfo(np.float64).eps
+    d = P.shape[1]
+    unit = Fraction(2) ** ex.shift
+    pnorm = np.sqrt(np.einsum("ij,ij->i", P, P))
+    S = [int(i) for i, w in zip(corral, weights) if w > 0]
+    lam = [Fraction(float(w)) for w in weights if w > 0]
+    tot = sum(lam, Fraction(0))
+    lam = [w / tot for w in lam]
+    steps = 0
+    while True:
+        # Minor cycle: move toward the affine minimizer, dropping the points
+        # whose weight reaches zero.
+        while True:
+            sol = _exact_affine_minimizer([ex.row(i) for i in S])
+            if sol is None:
+                # Only the float phase's corral can be dependent (rounding let
+                # it pass the float rank test); a point added below is never
+                # (it lies strictly below the plane of aff(S)).  Restart from
+                # the heaviest point.
+                S, lam = [S[max(range(len(S)), key=lam.__getitem__)]], [Fraction(1)]
+                continue
+            X, den, mu = sol
+            if all(m > 0 for m in mu):
+                lam = mu
+                break
+            theta = min(w / (w - m) for w, m in zip(lam, mu) if m <= 0)
+            lam = [(1 - theta) * w + theta * m for w, m in zip(lam, mu)]
+            keep = [i for i, w in enumerate(lam) if w > 0]
+            S, lam = [S[i] for i in keep], [lam[i] for i in keep]
+        XX = sum(v * v for v in X)
+        x = np.array([float(Fraction(v, den) * unit) for v in X])
+        xx = float(Fraction(XX, den * den) * unit * unit)
+        if XX == 0:
+            optimal = True
+            break
+        # The certificate p_j.x >= |x|^2 for all j.  Float dot products decide
+        # every point but the near-ties, which are decided exactly:
+        # |x_f - x| <= eps |x| / 2, and a d-term dot rounds by < d eps |p||x|.
+        slack = P @ x - xx
+        margin = 4.0 * (d + 2) * eps * pnorm * np.sqrt(xx) + 4.0 * eps * xx
+        j = int(np.argmin(slack))
+        if slack[j] >= -margin[j]:
+            j, best = -1, 0
+            for i in np.flatnonzero(np.abs(slack) <= margin):
+                v = sum(a * b for a, b in zip(X, ex.row(int(i)))) * den - XX
+                if v < best:
+                    j, best = int(i), v
+        if j < 0:
+            optimal = True
+            break
+        if steps >= max_iter:
+            optimal = False
+            break
+        S.append(j)
+        lam.append(Fraction(0))
+        steps += 1
+    return x, xx, S, np.array([float(w) for w in lam]), steps, optimal
+
+
 def min_norm_point(points, *, gap_tol: float | None = None, zero_tol: float | None = None,
                    max_iter: int | None = None) -> MinNormPoint:
     """Wolfe's minimum-norm-point algorithm (Wolfe 1976) over a finite set.
 
+    Two phases: Wolfe in float64 (SVD affine minimizers), then, unless the
+    origin is inside, Wolfe in exact rational arithmetic warm-started from
+    the float phase's corral (:func:`_exact_wolfe`).  The result is the exact
+    minimum-norm point rounded to float64, certified by ``min_j p_j.x >=
+    |x|^2`` evaluated exactly.
+
     Args:
       points: (n, d) array.
-      gap_tol: stop when ``|x| - min_i p_i.x/|x| <= gap_tol`` (default: the
-        zero tolerance of :func:`zero_tolerance`).
-      zero_tol: stop with ``inside`` when ``|x| <= zero_tol`` (same default).
-      max_iter: major-iteration cap (default ``WOLFE_ITERS_PER_POINT * n + 500``).
+      gap_tol: the float phase stops when ``|x| - min_i p_i.x/|x| <= gap_tol``
+        (default: the zero tolerance of :func:`zero_tolerance`).
+      zero_tol: ``inside`` when ``|x| <= zero_tol`` (same default).
+      max_iter: major-iteration cap of each phase (default
+        ``WOLFE_ITERS_PER_POINT * n + 500``).
     Returns:
       :class:`MinNormPoint`.
     """
@@ -208,14 +365,17 @@ def min_norm_point(points, *, gap_tol: float | None = None, zero_tol: float | No
         it = max_iter
     dist = float(np.linalg.norm(x))
     inside = inside or dist <= zero_tol
-    if inside:
-        lower, converged = 0.0, True
-    else:
-        lower = min(dist, max(0.0, float(np.min(P @ x)) / dist))
-        # x carries an absolute rounding error ~eps*S that the gap amplifies by
-        # S/|x| (|x| itself stays accurate): the floor is ~gap_tol * S/|x|.
-        amplification = max(1.0, float(np.sqrt(np.max(np.einsum("ij,ij->i", P, P)))) / dist)
-        converged = dist - lower <= 4 * gap_tol * amplification
+    converged = True
+    if not inside:
+        # The float phase's x is a sum of points of norm up to S, so it is off
+        # by ~eps*S in every component: within 1e-8 S of the origin that turns
+        # its direction by ~1e-8 rad and lets it stop on the wrong face with a
+        # gap far above rounding.  The exact phase settles the face.
+        x, xx, S, lam, steps, converged = _exact_wolfe(P, S, lam, max_iter)
+        it = int(it) + steps
+        dist = float(np.sqrt(xx))
+        inside = dist <= zero_tol
+    lower = 0.0 if inside else min(dist, max(0.0, float(np.min(P @ x)) / dist))
     return MinNormPoint(x=x, distance=dist, lower=lower, iterations=int(it), inside=bool(inside),
                         converged=bool(converged), corral=np.asarray(S, dtype=np.int64),
                         weights=np.asarray(lam))
