@@ -6,7 +6,7 @@ wrench sets of the L1 model (k = 8, mu 0.5, torque scale 1 / the mesh
 radius), built in float64 and rounded to float32 (then used in float64).
 Per set: ``reference.pqh_gws`` (C++, Wolfe in kernels/min_norm_point.hpp)
 and ``reference.qhull_quality`` (scipy Qhull + the numpy Wolfe of
-gqjax.qhull_baseline), their disagreement (absolute, over S, and the test
+gqjax.baselines.qhull), their disagreement (absolute, over S, and the test
 suite's ``|a - c| / max(|c|, 1e-3 S)``), and on the near-boundary
 not-force-closure rows (|Q| <= 1e-6 S) a ground truth independent of both:
 each implementation's final corral is re-solved in 300-bit mpmath and its
@@ -53,7 +53,7 @@ def wrench_sets(mesh, grasps):
     import jax
 
     import gqjax
-    from gqjax.wrench import contact_basis, rim_coefficients
+    from gqjax.wrench.cones import contact_basis, rim_coefficients
 
     scale = float(1 / np.max(np.linalg.norm(mesh.vertices - mesh.centroid, axis=1)))
     model = gqjax.GraspModel(friction=0.5, cone=8, norm="l1", torque_scale=scale)
@@ -120,7 +120,7 @@ def agreement(sets):
 
 def ground_truth(sets, rows):
     """Certified exact distances of the near-boundary not-force-closure rows."""
-    from gqjax import qhull_baseline as QB
+    from gqjax.baselines import qhull as QB
     from gqjax import reference as R
 
     out = []

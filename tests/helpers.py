@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+from fractions import Fraction
+
 import jax
 import numpy as np
 
@@ -133,3 +136,68 @@ def object_meshes() -> dict:
     lemon.apply_scale((0.0225, 0.020, 0.020))
     milk = trimesh.creation.box((0.044, 0.044, 0.16))
     return {"bottle": bottle, "can": can, "cereal": cereal, "lemon": lemon, "milk": milk}
+
+
+def near_boundary_rims(seed, delta=5e-8, on_face=3, above=2, k=8):
+    """A float32-rounded set of rims at about 1e-8 S from the origin.
+
+    A linearized friction cone's wrenches are k points on a circle in a
+    2-flat.  Here ``on_face`` such circles lie in the hyperplane y_0 = delta
+    around its foot delta e_0 (which is inside their hull), ``above`` more lie
+    beyond it; a random rotation and float32 rounding then scatter the
+    coplanar points ~1e-8 S off their common hyperplane, as rounding does to
+    the rims of contacts on a flat face: the nearest face is one of many
+    nearly coplanar candidates.  (Before the exact phases both Wolfe solvers
+    stopped on wrong faces here, off by up to 3e-9 S.)
+    """
+    rng = np.random.default_rng(seed)
+    a = 2 * np.pi * np.arange(k) / k
+    circle = np.stack([np.cos(a), np.sin(a)], 1)
+    centres = rng.normal(size=(on_face, 5))
+    centres -= centres.mean(0)
+    rims = []
+    for c in range(on_face):
+        plane = 0.4 * np.linalg.qr(rng.normal(size=(5, 2)))[0].T
+        rims.append(np.concatenate([np.full((k, 1), delta), centres[c] + circle @ plane], 1))
+    for _ in range(above):
+        plane = 0.4 * np.linalg.qr(rng.normal(size=(6, 2)))[0].T
+        f = rng.normal(size=6)
+        f[0] = abs(f[0]) + 1.0
+        rims.append(f + circle @ plane)
+    rot = np.linalg.qr(rng.normal(size=(6, 6)))[0]
+    return (np.concatenate(rims) @ rot.T).astype(np.float32).astype(np.float64)
+
+
+def exact_sq_distance(P, corral):
+    """``dist(0, conv P)^2`` exactly, from a corral claimed optimal.
+
+    Solves the corral's KKT system ``[G 1; 1^T 0] [mu; -t] = [0; 1]`` (G its
+    Gram matrix, t = |x|^2) in Fractions (float64 inputs are exact
+    rationals) and asserts the certificate: mu > 0 and ``p.x >= |x|^2`` for
+    every point p, which makes x the minimum-norm point of conv P.
+
+    Returns:
+      ``|x|^2`` as a Fraction.
+    """
+    F = [[Fraction(v) for v in row] for row in np.asarray(P, np.float64).tolist()]
+    s = [F[int(i)] for i in corral]
+    k = len(s)
+
+    def dot(a, b):
+        return sum(u * v for u, v in zip(a, b))
+
+    A = [[dot(s[i], s[j]) for j in range(k)] + [Fraction(1), Fraction(0)] for i in range(k)]
+    A.append([Fraction(1)] * k + [Fraction(0), Fraction(1)])
+    for c in range(k + 1):
+        p = next(r for r in range(c, k + 1) if A[r][c] != 0)
+        A[c], A[p] = A[p], A[c]
+        for r in range(k + 1):
+            if r != c and A[r][c] != 0:
+                f = A[r][c] / A[c][c]
+                A[r] = [u - f * v for u, v in zip(A[r], A[c])]
+    mu = [A[i][k + 1] / A[i][i] for i in range(k)]
+    x = [sum(m * p[c] for m, p in zip(mu, s)) for c in range(len(s[0]))]
+    xx = dot(x, x)
+    assert min(mu) > 0, "corral weights not positive"
+    assert min(dot(x, p) for p in F) >= xx, "a point lies beyond the corral's face"
+    return xx

@@ -27,7 +27,7 @@ from gqjax.baselines import qhull as qhull_baseline
 from gqjax.baselines import reference as R
 from gqjax.engine import Status
 from gqjax.wrench.cones import contact_basis, rim_coefficients
-from test_qhull_baseline import exact_sq_distance, near_boundary_rims
+from helpers import exact_sq_distance, near_boundary_rims
 
 # The wrench bases below must be float64 (tests/conftest.py enables x64 for the
 # whole suite; repeated here so this module is correct when run alone).
