@@ -720,12 +720,15 @@ def _write_plan_report(res, model, pc, mesh, mesh_name, out: Path, top: int) -> 
         center = None if model.center is None else np.asarray(model.center)
         tips = getattr(res, "tips", None)
         wrist = getattr(res, "wrist_pos", None)
+        tips, wrist = (None if a is None else np.asarray(a) for a in (tips, wrist))
+        points, normals, direction = (np.asarray(a) for a in (res.points, res.normals,
+                                                              q.direction))
         for i in range(min(top, S)):
-            render_grasp(mesh, np.asarray(res.points[i]), np.asarray(res.normals[i]),
+            render_grasp(mesh, points[i], normals[i],
                          tmp / f"grasp_{i}.png", friction=meta["model"]["friction"],
-                         direction=np.asarray(q.direction[i]), center=center,
-                         tips=None if tips is None else np.asarray(tips[i]),
-                         wrist=None if wrist is None else np.asarray(wrist[i]),
+                         direction=direction[i], center=center,
+                         tips=None if tips is None else tips[i],
+                         wrist=None if wrist is None else wrist[i],
                          title=f"{mesh_name} #{i}  Q = {value[i]:.4g}")
             names.append(f"grasp_{i}.png")
         valid = ~outcome_masks(q.status)[INVALID] & np.isfinite(value)
@@ -744,7 +747,11 @@ def _write_plan_report(res, model, pc, mesh, mesh_name, out: Path, top: int) -> 
 
 
 def _print_plan(res, mesh_name, top: int):
-    q = res.quality
+    # Host copies first: indexing device arrays one row at a time compiles
+    # (or loads) a small program per field.
+    import jax
+
+    q = jax.tree_util.tree_map(np.asarray, res.quality)
     value = np.asarray(q.value, float)
     rows = []
     for i in range(min(top, len(value))):
@@ -1277,6 +1284,17 @@ def _setup_cache(args):
     return runtime.enable_compilation_cache()
 
 
+def _export_cache(args):
+    """The exported-program cache for this command, off with the compilation cache."""
+    import contextlib
+
+    if args.no_cache or _cache_disabled():
+        return contextlib.nullcontext()
+    from gqjax.plan import export_cache
+
+    return export_cache.enabled()
+
+
 def _quiet_imports(command: str):
     """Import MJX with its stdout chatter swallowed (it prints "Failed to
     import warp" on every import without NVIDIA Warp, into our tables)."""
@@ -1327,7 +1345,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         _setup_cache(args)
         _quiet_imports(args.command)
-        return int(args.func(args) or EXIT_OK)
+        with _export_cache(args):
+            return int(args.func(args) or EXIT_OK)
     except CLIError as exc:
         if debug:
             raise

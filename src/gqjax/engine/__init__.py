@@ -41,7 +41,8 @@ BACKENDS = ("auto", "ffi", "jax")
 
 __all__ = ["BACKENDS", "Config", "Quality", "ResolvedConfig", "Solution", "Status",
            "backend_for", "call_args", "invalid_quality", "is_traced", "reserved_bytes",
-           "run_chunked", "set_devices", "solve", "solve_with_retry", "working_set_bytes"]
+           "ffi_target_names", "register_ffi_targets", "run_chunked", "set_devices", "solve",
+           "solve_with_retry", "working_set_bytes"]
 
 
 def backend_for(backend: str, *, contacts: int = 0, summands: int = 0,
@@ -154,3 +155,20 @@ def reserved_bytes(backend: str) -> int:
     """Device memory a solve takes whatever its chunk: the CUDA handler's
     workspace budget (:func:`gqjax.engine.ffi.scratch_budget_mib`)."""
     return ffi.scratch_budget_mib() << 20 if backend == "ffi" else 0
+
+
+def ffi_target_names() -> tuple:
+    """Names of the compiled solver's XLA custom-call targets."""
+    return tuple(f"gqjax_{h}" for h in ffi._HANDLERS)
+
+
+def register_ffi_targets() -> None:
+    """Register the compiled solver's targets for the CPU and, where the CUDA
+    handler exists, the default GPU backend: what tracing a compiled-backend
+    solve does.  A program loaded without that trace (``jax.export``) needs
+    them registered first.  A no-op without the extension."""
+    if ffi._engine_ext is None:
+        return
+    ffi._register("cpu")
+    if jax.default_backend() != "cpu" and ffi.available():
+        ffi._register(jax.default_backend())

@@ -46,15 +46,16 @@ import numpy as np
 import optax
 
 from gqjax import defaults
+from gqjax.plan import export_cache
 from gqjax.geometry import surface as surface_lib
 from gqjax.hands import Hand, hand_arrays, hand_forward
 from gqjax.hands.kinematics import HandArrays, mat_to_quat
 from gqjax.metrics.gws import ferrari_canny
 from gqjax.wrench.model import GraspModel
-from gqjax.plan.contact_planner import (RESTART_REL, RESTARTS, commit, init_optimizer,
-                                        make_schedule,
-                                        reset_rows, resolve_model, restart_steps, safe_quality,
-                                        seed_from_key, set_learning_rate, sort_order, tree_take,
+from gqjax.plan.contact_planner import (_DEFAULT_OPTIMIZER, RESTART_REL, RESTARTS, commit,
+                                        init_optimizer, make_schedule, reset_rows,
+                                        resolve_model, restart_steps, safe_quality,
+                                        seed_from_key, set_learning_rate, sort_order,
                                         tree_where)
 from gqjax.engine import Config, Quality
 
@@ -191,7 +192,13 @@ def _hand_step(params, opt_state, surface, grid, ha, mx, d0, model, w, *, optimi
     Returns ``(params_new, opt_state, (J, q, valid, aux, grad of -sum J))``.
     """
     args = commit((params, opt_state, surface, grid, ha, mx, d0, model, w))
-    return _hand_step_jit(*args, optimizer=optimizer, config=config)
+    step = functools.partial(_hand_step_jit, optimizer=optimizer, config=config)
+    if optimizer is not _DEFAULT_OPTIMIZER:
+        # A user's optimizer is code known only by identity: nothing to key on.
+        return step(*args)
+    # Tracing this step (MJX kinematics, the engine, their gradient) costs
+    # seconds in every new process; the CLI keeps it exported on disk.
+    return export_cache.call("hand_step", step, args, static=("optax-adam-injected", config))
 
 
 @functools.partial(jax.jit, static_argnames=("optimizer", "config"))
@@ -270,11 +277,31 @@ def _restart(prepared, hand, params, opt_state, value, valid, S, seed, dt):
     if not mask.any():
         return params, opt_state
     pos, quat, u = initial_configurations(prepared, hand, S, seed)
-    m = jnp.asarray(mask)
-    fresh = HandParams(pos=jnp.asarray((pos - prepared.center) / prepared.size, dt),
-                       quat=jnp.asarray(quat, dt), u=jnp.asarray(u, dt))
-    params = tree_where(m, fresh, params)
-    return params, reset_rows(opt_state, m, S)
+    fresh = HandParams(pos=_to_device((pos - prepared.center) / prepared.size, dt),
+                       quat=_to_device(quat, dt), u=_to_device(u, dt))
+    return _reseed_rows(*commit((mask, fresh, params, opt_state)))
+
+
+def _to_device(x, dtype):
+    """Host array to device, rounded on the host (``jnp.asarray`` would compile
+    a copy program per shape, in every process)."""
+    return jax.device_put(np.asarray(x, np.dtype(dtype)))
+
+
+# The planner loop's per-seed selections as single programs: run eagerly they
+# were a dozen small programs each, every one traced and compiled (or loaded
+# from the compilation cache) again in every process.
+@jax.jit
+def _reseed_rows(mask, fresh, params, opt_state):
+    return tree_where(mask, fresh, params), reset_rows(opt_state, mask, mask.shape[0])
+
+
+@jax.jit
+def _keep_best(best, cur):
+    """``cur`` where it beats ``best`` (valid first, then higher J), per seed."""
+    (best_j, best_valid, _), (j, valid, _) = best, cur
+    better = (valid & ~best_valid) | ((valid == best_valid) & (j > best_j))
+    return tree_where(better, cur, best)
 
 
 # ---------------------------------------------------------------------------
@@ -354,9 +381,9 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
             raise ValueError(f"init must be ((S,3), (S,4), (S,{hand.num_joints})) with S={S}")
         span = hand.joint_upper - hand.joint_lower
         u0 = (j0 - hand.joint_lower) / np.where(span > 0, span, 1.0)
-    params = HandParams(pos=jnp.asarray((pos0 - prepared.center) / size, dt),
-                        quat=jnp.asarray(quat0 / np.linalg.norm(quat0, axis=1, keepdims=True), dt),
-                        u=jnp.asarray(u0, dt))
+    params = HandParams(pos=_to_device((pos0 - prepared.center) / size, dt),
+                        quat=_to_device(quat0 / np.linalg.norm(quat0, axis=1, keepdims=True), dt),
+                        u=_to_device(u0, dt))
 
     opt, opt_state, inject = init_optimizer(optimizer, params, dt)
     hist_q, hist_j, hist_v, hist_t, hist_lr = [], [], [], [], []
@@ -374,8 +401,7 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
             best = cur
             init_q = q.value
         else:
-            better = (valid & ~best[1]) | ((valid == best[1]) & (J > best[0]))
-            best = tree_where(better, cur, best)
+            best = _keep_best(*commit((best, cur)))
         hist_q.append(q.value)
         hist_j.append(J)
         hist_v.append(valid)
@@ -392,14 +418,20 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
             break
 
     # Final evaluation of the best configurations, joints clipped to their
-    # limits, by the same compiled step (its update is discarded).
+    # limits, by the same compiled step (its update is discarded).  The
+    # clipping and the sorting below run on the host (exact either way):
+    # as eager device ops (and jnp.asarray copies) they were some 40 more
+    # small programs per process.
     bp = best[2]
-    clip_u = jnp.where(ha.limited, jnp.clip(bp.u, 0.0, 1.0), bp.u)
-    bp = bp._replace(u=clip_u)
+    u = np.asarray(bp.u)
+    bp = bp._replace(u=jax.device_put(np.where(np.asarray(ha.limited), np.clip(u, 0.0, 1.0), u)))
     _, _, (J, q, valid, aux, _) = _hand_step(bp, opt_state, surf, grid, ha, mx, d0, model, w,
                                           optimizer=opt, config=config)
     order = sort_order(q.value, valid)
-    oj = jnp.asarray(order)
+
+    def take(a):
+        return jax.device_put(np.asarray(a)[order])
+
     hq = np.stack([np.asarray(v) for v in hist_q])
     hv = np.stack([np.asarray(v) for v in hist_v])
     hist = {
@@ -411,12 +443,14 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
         "best_so_far": np.maximum.accumulate(
             np.max(np.where(hv & np.isfinite(hq), hq, -np.inf), axis=1)),
     }
-    faces = jnp.asarray(prepared.face_index)[aux["face"]]
+    faces = np.asarray(prepared.face_index)[np.asarray(aux["face"])]
+    lower, upper = np.asarray(ha.lower), np.asarray(ha.upper)
+    joints = lower + (upper - lower) * np.asarray(bp.u)
     return HandPlanResult(
-        qpos=aux["qpos"][oj], joints=_joints(ha, bp.u)[oj], wrist_pos=aux["wrist"][oj],
-        wrist_quat=bp.quat[oj], points=aux["point"][oj], normals=aux["normal"][oj],
-        tips=aux["tips"][oj], quality=tree_take(q, oj), contact_gap=aux["gap"][oj],
-        penetration=aux["depth"][oj], valid=valid[oj], objective=J[oj], faces=faces[oj],
-        initial_quality=init_q[oj], history=hist, order=order,
-        wall_time=time.perf_counter() - t0, penetration_depth=aux["raw_depth"][oj],
-        limit_violation=aux["limit"][oj])
+        qpos=take(aux["qpos"]), joints=take(joints), wrist_pos=take(aux["wrist"]),
+        wrist_quat=take(bp.quat), points=take(aux["point"]), normals=take(aux["normal"]),
+        tips=take(aux["tips"]), quality=jax.tree_util.tree_map(take, q),
+        contact_gap=take(aux["gap"]), penetration=take(aux["depth"]), valid=take(valid),
+        objective=take(J), faces=take(faces), initial_quality=take(init_q), history=hist,
+        order=order, wall_time=time.perf_counter() - t0,
+        penetration_depth=take(aux["raw_depth"]), limit_violation=take(aux["limit"]))
