@@ -90,12 +90,15 @@ def render_grasp(mesh, points, normals, path, *, friction: float = 0.5, mask=Non
         n = n / max(np.linalg.norm(n), 1e-12)
         t1, t2 = _tangents(n)
         ax.scatter(*p, color="black", s=25, label=once("contact"))
-        # The cone of pushing forces lies outside the object, opening against n.
+        # The cone of pushing forces lies outside the object, opening against
+        # n.  Its edges are one line broken by NaNs: twelve 3-D line artists
+        # per contact were about a seventh of a picture's CPU time.
+        segs = []
         for a in np.linspace(0, 2 * np.pi, CONE_EDGES_DRAWN, endpoint=False):
             edge = n + m_ * (np.cos(a) * t1 + np.sin(a) * t2)
-            tail = p - L * edge / np.linalg.norm(edge)
-            ax.plot(*np.stack([tail, p]).T, color="tab:orange", lw=0.8,
-                    label=once("friction cone edges"))
+            segs += [p - L * edge / np.linalg.norm(edge), p, np.full(3, np.nan)]
+        ax.plot(*np.array(segs[:-1]).T, color="tab:orange", lw=0.8,
+                label=once("friction cone edges"))
         ax.plot(*np.stack([p - L * n, p]).T, color="tab:green", lw=1.5,
                 label=once("contact normal (inward)"))
     if tips is not None:
@@ -228,10 +231,17 @@ def render_convergence(history: dict, path, *, title: Optional[str] = None) -> P
 
 
 def _save(fig, plt, path) -> Path:
+    from matplotlib.layout_engine import TightLayoutEngine
+
     from gqjax.runtime import atomic_output
 
     path = Path(path)
-    fig.tight_layout()
+    # The layout of fig.tight_layout(), applied once.  tight_layout() leaves a
+    # placeholder layout engine on the figure, and savefig then draws the
+    # whole figure an extra time (drawing disabled, every artist still laid
+    # out) before the real draw: about 15% of a 3-D grasp picture's CPU
+    # time, for the same pixels.
+    TightLayoutEngine().execute(fig)
     # A temporary name renamed when complete: no half-written PNG on Ctrl-C.
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
