@@ -270,7 +270,17 @@ def commit(tree):
     feeds outputs back would compile the (expensive) step twice or three
     times.  Committing every argument of every call keeps one program.
     """
-    return jax.device_put(tree, jax.devices()[0])
+    dev = jax.devices()[0]
+    here = jax.sharding.SingleDeviceSharding(dev)
+
+    def put(x):
+        # Leaves already committed there are kept: device_put costs about
+        # 30 us a leaf even then, 7 ms a step for the hand step's 260 leaves.
+        if isinstance(x, jax.Array) and x.committed and x.sharding == here:
+            return x
+        return jax.device_put(x, dev)
+
+    return jax.tree_util.tree_map(put, tree)
 
 
 def _contact_step(z, opt_state, surface, model, pen, *, optimizer, config):
