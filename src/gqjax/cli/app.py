@@ -1316,11 +1316,44 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     Args:
       argv: arguments (default ``sys.argv[1:]``).  Called without them (the
         ``gqjax`` script, ``python -m gqjax.cli``), Ctrl-C exits at once with
-        130 and deletes partial outputs; called with a list (tests, embedding)
-        the process's signal handling is left alone.
+        130 and deletes partial outputs, and the process ends as soon as the
+        command has (:func:`_end_process`); called with a list (tests,
+        embedding) the process's signal handling is left alone and main
+        returns.
     Returns:
       the exit code.
     """
+    code = _main(argv)
+    if argv is None:
+        _end_process(code)
+    return code
+
+
+def _end_process(code: int) -> None:
+    """Exit with ``code`` now, skipping the interpreter's teardown.
+
+    Freeing the modules and objects of JAX, MuJoCo and matplotlib took
+    0.7-1.0 s after every command on the 2-core box (a tenth of a warm
+    ``gqjax demo``), and nothing needs it: outputs are complete and renamed
+    into place before this point, and the atexit handlers (JAX's backend
+    shutdown, logging) still run.
+    """
+    import atexit
+    import os
+
+    run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
+    if run_exit_handlers is None:   # not CPython: the ordinary exit
+        return
+    run_exit_handlers()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:  # noqa: BLE001 - a closed pipe: nothing left to say
+            pass
+    os._exit(code)
+
+
+def _main(argv: Optional[Sequence[str]]) -> int:
     interactive = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     command = next((a for a in argv if not a.startswith("-")), "")
