@@ -186,8 +186,8 @@ def _environment() -> str:
         return _environment_digest
     import importlib.metadata as md
 
-    import gqjax
     from gqjax import defaults
+    from gqjax._version import __version__
 
     h = hashlib.sha256()
 
@@ -196,13 +196,13 @@ def _environment() -> str:
             h.update(p if isinstance(p, bytes) else str(p).encode())
             h.update(b"\0")
 
-    add(FORMAT, sys.version, platform.machine(), gqjax.__version__)
+    add(FORMAT, sys.version, platform.machine(), __version__)
     for dist in ("jax", "jaxlib", "numpy", "optax", "mujoco", "mujoco-mjx", "ml_dtypes"):
         try:
             add(dist, md.version(dist))
         except md.PackageNotFoundError:
             add(dist, "-")
-    root = Path(gqjax.__file__).resolve().parent
+    root = Path(__file__).resolve().parents[1]          # the gqjax package
     for f in sorted(root.rglob("*.py")):
         add(f.relative_to(root).as_posix(), f.read_bytes())
     for name in ("gqjax._engine_ext", "gqjax._reference_ext"):
