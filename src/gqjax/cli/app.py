@@ -501,9 +501,7 @@ def cmd_score(args) -> int:
 
     check_output(args.out, "grasps")
     check_output(args.histogram, "png", "--histogram")
-    cfg = load_config(args.config)
-    factor = length_factor(args)
-    mesh, mesh_name = read_mesh(args.mesh, factor=factor)
+    cfg, factor, mesh, mesh_name = read_inputs(args)
     gs = read_grasps(args.grasps, friction=args.friction, factor=factor)
     settings = model_settings(cfg, args)
     model = build_model(settings, mesh)
@@ -559,13 +557,32 @@ def cmd_score(args) -> int:
     return EXIT_OK
 
 
+def import_feature(module: str, what: str):
+    """An optional feature's module, or a one-line exit naming what is missing
+    (e.g. MuJoCo for the physics validation)."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise CLIError(f"{what} unavailable: {exc}", EXIT_MISSING) from None
+
+
+def read_inputs(args):
+    """What every command on a mesh reads first: ``(config, length factor,
+    mesh, mesh name)``, each checked (an unknown --config, bad --units or
+    --scale, or an unreadable mesh exits with one line)."""
+    cfg = load_config(args.config)
+    factor = length_factor(args)
+    mesh, mesh_name = read_mesh(args.mesh, factor=factor)
+    return cfg, factor, mesh, mesh_name
+
+
 def cmd_render(args) -> int:
     from gqjax.io.render import render_grasp
 
     check_output(args.out, "png")
-    load_config(args.config)   # an unknown --config is an error here too
-    factor = length_factor(args)
-    mesh, mesh_name = read_mesh(args.mesh, factor=factor)
+    _, factor, mesh, mesh_name = read_inputs(args)   # an unknown --config fails here too
     gs = read_grasps(args.grasps, friction=0.5, factor=factor)  # friction: drawing only
     idx = args.index
     if idx is None:
@@ -770,52 +787,48 @@ def _print_plan(res, mesh_name, top: int):
     print_outcomes(q.status)
 
 
-def cmd_plan(args) -> int:
+def _plan_and_report(args, config_name: str, *, demo: bool) -> int:
+    """``gqjax plan`` and ``gqjax demo``: plan, print the best grasps, write the report."""
     check_output(args.out, "dir")
-    cfg = load_config(args.config or "planner")
+    cfg = load_config(args.config or config_name)
     pc = plan_options(args, cfg)
-    mesh, mesh_name = read_mesh(args.mesh, default=(cfg.get("plan") or {}).get("object",
-                                                                              "cylinder"),
-                                factor=length_factor(args))
+    default = (cfg.get("plan") or {}).get("object", "cylinder")
+    if demo:      # the built-in default object, no units to apply
+        mesh, mesh_name = read_mesh(None, default=default)
+        print(f"gqjax demo: planning grasps with the built-in "
+              f"{pc['hand']} hand on {mesh_name} (the first run compiles, a minute or two "
+              "on a CPU; later runs load the compiled programs from the cache)")
+    else:
+        mesh, mesh_name = read_mesh(args.mesh, default=default, factor=length_factor(args))
     res, model, pc = _plan(args, cfg, mesh, mesh_name, pc)
     _print_plan(res, mesh_name, args.top)
     files = _write_plan_report(res, model, pc, mesh, mesh_name, Path(args.out), args.top)
-    print(f"wrote {len(files)} files to {args.out}/")
+    if demo:
+        print(f"report: {args.out}/ ({', '.join(f.name for f in files)})")
+    else:
+        print(f"wrote {len(files)} files to {args.out}/")
     return EXIT_OK
+
+
+def cmd_plan(args) -> int:
+    return _plan_and_report(args, "planner", demo=False)
 
 
 def cmd_demo(args) -> int:
-    check_output(args.out, "dir")
-    cfg = load_config(args.config or "demo")
-    pc = plan_options(args, cfg)
-    mesh, mesh_name = read_mesh(None, default=(cfg.get("plan") or {}).get("object",
-                                                                         "cylinder"))
-    print(f"gqjax demo: planning grasps with the built-in "
-          f"{pc['hand']} hand on {mesh_name} (the first run compiles, a minute or two "
-          "on a CPU; later runs load the compiled programs from the cache)")
-    res, model, pc = _plan(args, cfg, mesh, mesh_name, pc)
-    _print_plan(res, mesh_name, args.top)
-    files = _write_plan_report(res, model, pc, mesh, mesh_name, Path(args.out), args.top)
-    print(f"report: {args.out}/ ({', '.join(f.name for f in files)})")
-    return EXIT_OK
+    return _plan_and_report(args, "demo", demo=True)
 
 
 def cmd_ows(args) -> int:
     import gqjax
     from gqjax.io.grasp_files import GraspSet, save_grasps
 
-    try:
-        from gqjax.metrics.object_wrench_space import object_wrench_space, ows_quality
-    except ImportError as exc:
-        raise CLIError(f"object wrench space unavailable: {exc}", EXIT_MISSING) from None
+    ows_lib = import_feature("gqjax.metrics.object_wrench_space", "object wrench space")
     from gqjax import defaults
 
     check_output(args.out, "grasps")
     if args.out and args.grasps is None:
         raise CLIError("--out needs --grasps (the OWS alone writes no file)")
-    cfg = load_config(args.config)
-    factor = length_factor(args)
-    mesh, mesh_name = read_mesh(args.mesh, factor=factor)
+    cfg, factor, mesh, mesh_name = read_inputs(args)
     gs = None if args.grasps is None else read_grasps(args.grasps, friction=args.friction,
                                                       factor=factor)
     points = 3 * len(mesh.faces) * (args.cone_samples + 1)   # Eq. 6: per face corner
@@ -826,7 +839,7 @@ def cmd_ows(args) -> int:
     model = build_model(settings, mesh)
     t0 = time.perf_counter()
     with Progress(1, "OWS hull (Qhull)", not args.quiet, unit="hull") as bar:
-        V = object_wrench_space(mesh, float(settings["friction"]), center=model.center,
+        V = ows_lib.object_wrench_space(mesh, float(settings["friction"]), center=model.center,
                                 torque_scale=float(np.asarray(model.torque_scale)),
                                 cone_samples=args.cone_samples)
         bar(1, 1)
@@ -835,7 +848,7 @@ def cmd_ows(args) -> int:
         return EXIT_OK
     dist, off, tol = check_contacts_on_surface(mesh, gs, args.quiet)
     t0 = time.perf_counter()
-    q = ows_quality(gs.points, gs.normals, model.replace(friction=gs.friction), V)
+    q = ows_lib.ows_quality(gs.points, gs.normals, model.replace(friction=gs.friction), V)
     q.value.block_until_ready()
     dt = time.perf_counter() - t0
     print_table(quality_summary(q, dt) + [("off the surface", int(off.sum()))],
@@ -852,14 +865,9 @@ def cmd_ows(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    try:
-        from gqjax.sim.validate import protocol_lines, simulate
-    except ImportError as exc:
-        raise CLIError(f"physics validation unavailable: {exc}", EXIT_MISSING) from None
+    sim = import_feature("gqjax.sim.validate", "physics validation")
     check_output(args.out, "grasps")
-    cfg = load_config(args.config)
-    factor = length_factor(args)
-    mesh, mesh_name = read_mesh(args.mesh, factor=factor)
+    cfg, factor, mesh, mesh_name = read_inputs(args)
     friction = float(model_settings(cfg, args)["friction"])
     gs = read_grasps(args.grasps, friction=friction, factor=factor)
     _, off, _ = check_contacts_on_surface(mesh, gs, args.quiet)
@@ -872,7 +880,7 @@ def cmd_validate(args) -> int:
     t0 = time.perf_counter()
     with Progress(int(valid.sum()), "MJX simulation (the first chunk compiles)",
                   not args.quiet) as bar:
-        res = simulate(mesh, (gs.points[valid], gs.normals[valid]), friction=friction,
+        res = sim.simulate(mesh, (gs.points[valid], gs.normals[valid]), friction=friction,
                        mask=mask[valid], squeeze_mode=args.squeeze_mode, batch_size=args.batch,
                        progress=bar)
     dt = time.perf_counter() - t0
@@ -896,7 +904,7 @@ def cmd_validate(args) -> int:
               f"simulated: counted as failed, NaN displacements")
     print("protocol (gqjax.sim.validate; success = held through the squeeze and all 6 "
           "disturbances):")
-    for line in protocol_lines(st):
+    for line in sim.protocol_lines(st):
         print(f"  {line}")
     disp = full(res.displacement, np.nan)
     rot = full(res.rotation, np.nan)
@@ -929,7 +937,7 @@ def cmd_validate(args) -> int:
             "squeeze_time_s": float(st["squeeze_time"]),
             "disturb_time_s": float(st["disturb_time"]),
             "timestep_s": float(st["timestep"]),
-            "protocol": protocol_lines(st)})
+            "protocol": sim.protocol_lines(st)})
         save_grasps(args.out, GraspSet(gs.points, gs.normals, gs.mask, gs.friction,
                                        dict(gs.results, **extra), meta))
         print(f"wrote {args.out}")
@@ -1171,7 +1179,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
-    def add(name, fn, help_):
+    def add(name, fn, help_, *flag_groups):
         p = sub.add_parser(name, help=help_, description=help_,
                            formatter_class=_Formatter,
                            epilog="examples:\n  " + EXAMPLES[name])
@@ -1182,19 +1190,18 @@ def build_parser() -> argparse.ArgumentParser:
                        help="do not use the persistent compilation cache "
                             f"({_cache_dir_text()})")
         p.set_defaults(func=fn)
+        for group in flag_groups:   # the flag sets commands share
+            group(p)
         return p
 
     p = add("demo", cmd_demo, "plan grasps with a built-in hand on a built-in object; "
-            "print a table and write a report folder")
-    _plan_flags(p)
-    _model_flags(p)
+            "print a table and write a report folder", _plan_flags, _model_flags)
     p.add_argument("--out", default="gqjax_report", help="report folder")
 
-    p = add("score", cmd_score, "compute the Ferrari-Canny quality of the grasps in a file")
+    p = add("score", cmd_score, "compute the Ferrari-Canny quality of the grasps in a file",
+            _model_flags, _unit_flags)
     p.add_argument("mesh", help="mesh file (OBJ, STL, PLY, GLB, OFF, ...) or built-in object")
     p.add_argument("grasps", help="grasp file (.npz, .json, .csv)")
-    _model_flags(p)
-    _unit_flags(p)
     p.add_argument("--tol", type=_positive_float,
                    help="relative gap for exact cones (default: the engine's, 1e-4 in float32)")
     p.add_argument("--max-iters", dest="max_iters", type=_positive_int,
@@ -1202,23 +1209,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="write the grasps with results (.npz, .json, .csv)")
     p.add_argument("--histogram", help="write a Q histogram PNG")
 
-    p = add("plan", cmd_plan, "plan grasps on a mesh (hand-level or contact-level)")
+    p = add("plan", cmd_plan, "plan grasps on a mesh (hand-level or contact-level)",
+            _plan_flags, _model_flags, _unit_flags)
     p.add_argument("mesh", nargs="?", help="mesh file or built-in object (default: config)")
-    _plan_flags(p)
-    _model_flags(p)
-    _unit_flags(p)
     p.add_argument("--out", default="gqjax_plan", help="report folder")
 
-    p = add("ows", cmd_ows, "object wrench space of a mesh, and Q_OWS of grasps")
+    p = add("ows", cmd_ows, "object wrench space of a mesh, and Q_OWS of grasps",
+            _model_flags, _unit_flags)
     p.add_argument("mesh", help="mesh file or built-in object")
     p.add_argument("--grasps", help="grasp file to score against the OWS")
     p.add_argument("--cone-samples", dest="cone_samples", type=_positive_int, default=8,
                    help="friction-cone edges sampled per contact point of the surface")
-    _model_flags(p)
-    _unit_flags(p)
     p.add_argument("--out", help="write Q_OWS results (.npz, .json, .csv)")
 
-    p = add("validate", cmd_validate, "simulate grasps in MuJoCo MJX under disturbances")
+    p = add("validate", cmd_validate, "simulate grasps in MuJoCo MJX under disturbances",
+            _model_flags, _unit_flags)
     p.add_argument("mesh", help="mesh file or built-in object")
     p.add_argument("grasps", help="grasp file (.npz, .json, .csv)")
     p.add_argument("--squeeze-mode", dest="squeeze_mode", choices=["balanced", "equal"],
@@ -1227,20 +1232,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "grasp); equal: every finger the same force along its normal")
     p.add_argument("--batch", type=_positive_int,
                    help="grasps per simulated chunk (default: 4096 on a GPU, 32 on CPU)")
-    _model_flags(p)
-    _unit_flags(p)
     p.add_argument("--out", help="write the grasps with simulation results")
 
     p = add("common-grasp", cmd_common_grasp,
-            "search grasps common to several objects (seed 003, 3D-OCOG)")
+            "search grasps common to several objects (seed 003, 3D-OCOG)",
+            _model_flags, _unit_flags)
     p.add_argument("meshes", nargs="+", help="two or more mesh files or built-in objects")
     p.add_argument("--fingers", type=_positive_int, default=3, help="fingers n >= 3")
     p.add_argument("--vertices", type=_positive_int, default=450,
                    help="candidate contacts per object")
     p.add_argument("--q-min", dest="q_min", type=float, default=0.1, help="least quality kept")
     p.add_argument("--seed", type=int, default=0, help="seed of the surface sampling")
-    _model_flags(p)
-    _unit_flags(p)
 
     p = add("bench", cmd_bench, "engine throughput on this machine")
     p.add_argument("--suite", default="quick",
@@ -1248,12 +1250,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch", type=_positive_int,
                    help="grasps per workload (default: the suite's)")
 
-    p = add("render", cmd_render, "draw a grasp (contacts, cones, weakest wrench) on a mesh")
+    p = add("render", cmd_render, "draw a grasp (contacts, cones, weakest wrench) on a mesh",
+            _unit_flags)
     p.add_argument("mesh", help="mesh file or built-in object")
     p.add_argument("grasps", help="grasp file (.npz, .json, .csv)")
     p.add_argument("--index", type=_nonneg_int, help="grasp to draw (default: best by value)")
     p.add_argument("--out", default="grasp.png", help="PNG path")
-    _unit_flags(p)
     return ap
 
 
