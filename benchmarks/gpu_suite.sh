@@ -11,6 +11,8 @@
 #   bash benchmarks/gpu_suite.sh g   # stage G cut to about 6 minutes
 #   bash benchmarks/gpu_suite.sh H   # issue 20: the full CUDA benchmark (all workloads, 10^7 batch)
 #   bash benchmarks/gpu_suite.sh K   # issues 23/24: planner at GPU scale, MJX validation
+#   bash benchmarks/gpu_suite.sh M   # stage m with a CUDA handler built beforehand and
+#                                    # carried in .gl/cuda/_engine_cuda.so (no nvcc on the device)
 # Wheels for what the device image lacks (mujoco, mjx, trimesh, ...) are
 # carried in .whl/ and installed with --target; results go to $OUT and
 # benchmarks/results/.
@@ -23,6 +25,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 case "$STAGE" in T|U|E|P|Q|R) NEED_WHEELS=0 ;; *) NEED_WHEELS=1 ;; esac
 # The engine's CUDA handler is built for the machine's GPU (Hopper here); ON
 # makes a missing compiler an error instead of a silent CPU-only build.
+case "$STAGE" in M) export CMAKE_ARGS="-DGQJAX_CUDA=OFF" ;; esac
 export CMAKE_ARGS="${CMAKE_ARGS:--DGQJAX_CUDA=ON -DCMAKE_CUDA_ARCHITECTURES=90-real}"
 if [ "$NEED_WHEELS" = 1 ] && [ -d "$R/.whl" ] && ls "$R"/.whl/*.whl >/dev/null 2>&1; then
   pip install -q --no-deps --target /tmp/gqjax_wheels "$R"/.whl/*.whl > "$OUT/wheels.log" 2>&1 \
@@ -40,6 +43,12 @@ else
       && cmake --build /tmp/gqjax_build && cp /tmp/gqjax_build/_*.so "$R/src/gqjax/"; } \
       > "$OUT/cmake.log" 2>&1 && echo "extension built in tree" || tail -5 "$OUT/cmake.log"
   export PYTHONPATH="$R/src${PYTHONPATH:+:$PYTHONPATH}"
+fi
+# Stage M: the handler compiled beforehand goes beside the installed extension,
+# where gqjax.engine.cuda_build.installed_library() looks.
+if [ "$STAGE" = M ] && [ -f "$R/.gl/cuda/_engine_cuda.so" ]; then
+  D="$(cd /tmp && python3 -c 'import os, gqjax._engine_ext as e; print(os.path.dirname(e.__file__))')"
+  cp "$R/.gl/cuda/_engine_cuda.so" "$D/" && echo "carried CUDA handler placed in $D"
 fi
 # The shared meshes (../shared beside the checkout) travel in .gl/meshes.
 if [ -d "$R/.gl/meshes" ] && [ ! -d "$R/../shared/meshes" ]; then
@@ -135,7 +144,7 @@ case "$STAGE" in
     run engine_gpu_big 30 python3 "$R/benchmarks/bench_engine_gpu.py" --only none --big 10000000 \
         --name engine_gpu_big
     ;;
-  m)  # the least: GPU-vs-CPU tests and two workloads (about 3 minutes)
+  m|M)  # the least: GPU-vs-CPU tests and two workloads (about 3 minutes)
     run gpu_tests 60 python3 -m pytest -q -x -m gpu -p no:cacheprovider "$R/tests/test_engine_gpu.py"
     run engine_gpu 60 python3 "$R/benchmarks/bench_engine_gpu.py" --only l1_m4_k8 exact_l1_m4 \
         --sources box --repeats 1 --qhull 4 --pool 4 --cpu-batch 2048 --big 0 --layouts soa \
