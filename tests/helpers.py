@@ -201,3 +201,44 @@ def exact_sq_distance(P, corral):
     assert min(mu) > 0, "corral weights not positive"
     assert min(dot(x, p) for p in F) >= xx, "a point lies beyond the corral's face"
     return xx
+
+
+def near_boundary_contacts(seed, m=4, cone=8):
+    """A box grasp whose linearized wrench space just misses the origin.
+
+    Contacts from :func:`box_grasps` (float32 values, so that float32 and
+    float64 inputs are the same grasp) with the friction bisected over
+    float32 values to the largest one at which the C++ reference still finds
+    the grasp not force closure: Q is then -1e-11 to -1e-8 S, where the
+    direction of the distance phase's nearest point is known only to
+    ~eps S / |Q| unless it is settled.
+
+    Returns:
+      ``(points (m, 3), normals (m, 3), model, W)``, W the float64 wrench set
+      (m * cone, 6) whose exact distance :func:`exact_sq_distance` certifies.
+    """
+    rng = np.random.default_rng(seed)
+
+    def wrenches(p, n, mu):
+        model = gqjax.GraspModel(friction=mu, cone=cone)
+        return np.asarray(_jit_wrench_sets(p, n, model), np.float64).reshape(-1, 6), model
+
+    def q(p, n, mu):
+        return reference.pqh_gws(wrenches(p, n, mu)[0]).value
+
+    for _ in range(100):
+        p, n = box_grasps(rng, 1, m)
+        p, n = (a[0].astype(np.float32).astype(np.float64) for a in (p, n))
+        lo, hi = np.float32(0.05), np.float32(1.5)
+        if not (q(p, n, float(lo)) < 0 < q(p, n, float(hi))):
+            continue
+        while np.nextafter(lo, hi) < hi:
+            mid = np.float32(0.5 * (float(lo) + float(hi)))
+            mid = mid if lo < mid < hi else np.nextafter(lo, hi)
+            if q(p, n, float(mid)) < 0:
+                lo = mid
+            else:
+                hi = mid
+        W, model = wrenches(p, n, float(lo))
+        return p, n, model, W
+    raise AssertionError("no bracketing grasp")  # pragma: no cover - fixed seeds

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import jax
 import jax.numpy as jnp
@@ -10,8 +12,11 @@ import trimesh
 
 import gqjax
 from gqjax import engine
+from gqjax.baselines import qhull as qhull_baseline
 from gqjax.engine import Status
-from helpers import mesh_grasps, reference_quality, rel_err, sphere_grasps, wrench_scale
+from gqjax.wrench.support import PointSetOracle
+from helpers import (exact_sq_distance, mesh_grasps, near_boundary_contacts, near_boundary_rims,
+                     reference_quality, rel_err, sphere_grasps, wrench_scale)
 
 FFI = engine.ffi.available("cpu")
 needs_ffi = pytest.mark.skipif(not FFI, reason="compiled engine not built")
@@ -184,3 +189,69 @@ def test_jit_vmap_grad_through_the_compiled_call():
     eps = 1e-6
     fd = (value(jnp.asarray(p[0] + eps * d), n[0]) - value(jnp.asarray(p[0] - eps * d), n[0])) / (2 * eps)
     np.testing.assert_allclose(float(jnp.sum(g * d)), float(fd), rtol=2e-3, atol=1e-7)
+
+
+# ---------------------------------------------------------------------------
+# Near the boundary: the distance phase is settled, its bounds exact
+# ---------------------------------------------------------------------------
+def _exact_quality(W):
+    """-dist(0, conv W) from the exact Wolfe of the numpy comparator, certified
+    in Fractions (tests/helpers.py)."""
+    return -math.sqrt(exact_sq_distance(W, qhull_baseline.min_norm_point(W).corral))
+
+
+def _check_near_boundary(q, want, S, dtype, same_set=True):
+    lo, up, st = float(q.lower[0]), float(q.upper[0]), int(q.status[0])
+    if dtype == np.float64:
+        # Before the settle phase: CONVERGED on the direction floor with
+        # bounds ~1e-8 S apart, the value off by up to 8e-9 S, and BOUNDARY
+        # or NOT_FORCE_CLOSURE depending on where Wolfe stopped.
+        assert st == Status.CONVERGED | Status.NOT_FORCE_CLOSURE, str(Status(st))
+        assert rel_err(lo, want, S) <= 1e-9
+        assert abs(lo - want) <= 1e-12 * S and abs(up - want) <= 1e-12 * S, (lo, up, want)
+    else:
+        # |Q| is far inside float32's BOUNDARY band: only the value is asked for.
+        assert st & Status.CONVERGED and not bool(q.force_closure[0]), str(Status(st))
+        assert rel_err(lo, want, S) <= 1e-4
+        # The bounds hold for the exact Q where float32 input is the same
+        # set; contacts get their basis rounded to float32 (~eps32 S apart).
+        if same_set:
+            assert lo <= want + 1e-12 * S and up >= want - 1e-12 * S
+
+
+@needs_ffi
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4, 5])
+def test_near_boundary_point_sets_are_exact(seed, dtype):
+    """Float32-rounded rims ~1e-8 S from the origin (tests/helpers.py): many
+    nearly coplanar candidate faces, the plain Wolfe iteration's x accurate
+    only to eps S.  The settled distance phase gives the exact value with
+    bounds within 1e-12 S (float64); float32 input (the same points) to 1e-4."""
+    P = near_boundary_rims(seed)
+    S = float(np.max(np.linalg.norm(P, axis=1)))
+    want = _exact_quality(P)
+    assert 1e-9 * S < -want < 1e-7 * S
+    q = gqjax.point_set_quality(P.astype(dtype)[None])
+    _check_near_boundary(q, want, S, dtype)
+    if dtype == np.float64:
+        # It is the settle that closed the gap, not the direction floor.
+        rc = gqjax.Config().resolve(np.float64, exact=False, generators=len(P))
+        sol = engine.solve(PointSetOracle(jnp.asarray(P)[None], jnp.ones((1, len(P)), bool)), rc)
+        assert int(sol.diagnostics["refined_iterations"][0]) >= 1
+        assert int(sol.diagnostics["direction_floor"][0]) == 0
+
+
+@needs_ffi
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_near_boundary_contact_grasps_are_exact(seed, dtype):
+    """Box grasps at the largest float32 friction that is not force closure
+    (Q ~ -1e-11..-1e-8 S): ferrari_canny's bounds are the exact distance
+    (before, the direction floor left them up to 1e-6 S apart, straddling 0,
+    and flagged the rows BOUNDARY)."""
+    p, n, model, W = near_boundary_contacts(seed)
+    S = float(wrench_scale(p[None], n[None], model)[0])
+    want = _exact_quality(W)
+    assert -1e-7 * S < want < 0
+    q = gqjax.ferrari_canny(p[None].astype(dtype), n[None].astype(dtype), model)
+    _check_near_boundary(q, want, S, dtype, same_set=False)

@@ -58,6 +58,9 @@ template <> GQ_HD inline float up<float>(double x) {
   return (double)f < x ? nextafterf(f, INFINITY) : f;
 }
 
+// Diagnostics per grasp (gqjax/engine/ffi.py names them).
+constexpr int kNumDiag = 6;
+
 template <class T>
 struct Outputs {
   T *lower, *upper, *direction, *weights, *task_scale;
@@ -73,10 +76,13 @@ GQ_HD inline void write_result(const Result& r, const Outputs<T>& o, int64_t g) 
   o.iterations[g] = r.iterations;
   for (int k = 0; k < kDim; ++k) o.direction[g * kDim + k] = (T)r.direction[k];
   for (int k = 0; k < kCorral; ++k) o.weights[g * kCorral + k] = (T)r.weights[k];
-  o.diag[g * 4 + 0] = r.peak_facets;
-  o.diag[g * 4 + 1] = r.peak_horizon;
-  o.diag[g * 4 + 2] = r.peak_visible;
-  o.diag[g * 4 + 3] = r.distance_iterations;
+  int32_t* d = o.diag + g * kNumDiag;
+  d[0] = r.peak_facets;
+  d[1] = r.peak_horizon;
+  d[2] = r.peak_visible;
+  d[3] = r.distance_iterations;
+  d[4] = r.refined_iterations;
+  d[5] = r.direction_floor;
 }
 
 // Labels of the support set, as gqjax.support's oracles define them.

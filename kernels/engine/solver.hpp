@@ -6,7 +6,9 @@
 //  1. Distance phase (Wolfe 1976, driven by support queries as in GJK): a
 //     corral of at most 7 affinely independent support points whose hull's
 //     minimum-norm point x approaches dist(0, W).  Q in [-|x|, min h_W(u)]
-//     when the origin is outside W.
+//     when the origin is outside W.  Near W's boundary x is settled to full
+//     relative precision (twice-double residuals), so that the bounds close
+//     to the tolerance there too.
 //  2. Hull growth (seed 000's PQHGWS on a support oracle, i.e. EPA in 6-D):
 //     grow an inner polytope P of support points around the origin; P's
 //     nearest facet bounds Q from below (P is inside W), every queried facet
@@ -77,9 +79,11 @@ struct Settings {
   // structure by a few float32 ulps, so near-coplanar facets sit that far
   // apart and the float64 margins alone would let insertions fail.
   double gap_ulps_in, vis_ulps_in, dup_ulps_in;
-  // Rounding floor of a distance-phase gap, in float64 ulps of S * S / |x|:
-  // the separating direction u = -x / |x| is known to eps S / |x| in angle,
-  // so h_W(u) (the upper bound) is uncertain by about eps S^2 / |x|.
+  // Rounding floor of a plain distance-phase gap, in float64 ulps of
+  // S * S / |x|: the separating direction u = -x / |x| of an x summed from
+  // points of norm S is known to eps S / |x| in angle, so h_W(u) (the upper
+  // bound) is uncertain by about eps S^2 / |x|.  Where the gap reaches it,
+  // distance() settles x instead; the floor judges only unsettled ends.
   double dir_ulps;
   int max_iters;         // hull-growth insertions
   int distance_iters;    // distance-phase major iterations
@@ -100,6 +104,11 @@ struct Result {
   double label_dirs[kCorral][kDim];  // query direction of each support vertex
   int nlabels;
   int32_t peak_facets, peak_horizon, peak_visible, distance_iterations;
+  // Distance-phase solves on settled points (the settle and the major
+  // steps after it; 0 when the plain mode closed the gap or found the
+  // origin), and 1 where CONVERGED rests on the direction floor alone
+  // (Settings::dir_ulps) because settling failed.
+  int32_t refined_iterations, direction_floor;
 };
 
 // Workspace layout: arrays with a per-grasp length; bind() points them at one
@@ -252,15 +261,74 @@ GQ_HD inline bool solve_small(double M[kCorral][kCorral], double* rhs, int k, do
   return true;
 }
 
+// Error-free transformations for the refinement below: a + b = s + e and
+// a * b = p + e exactly (Knuth's TwoSum; Dekker's TwoProd with Veltkamp's
+// split, so no FMA is needed).  Both handlers build without contraction
+// (-ffp-contract=off on the host, -fmad=false on CUDA), which is what keeps
+// the error terms exact and the two handlers' results identical.
+GQ_HD inline void two_sum(double a, double b, double* s, double* e) {
+  *s = a + b;
+  const double z = *s - a;
+  *e = (a - (*s - z)) + (b - z);
+}
+
+GQ_HD inline void two_prod(double a, double b, double* p, double* e) {
+  const double split = 134217729.0;  // 2^27 + 1
+  *p = a * b;
+  const double ca = split * a, cb = split * b;
+  const double ah = ca - (ca - a), al = a - ah;
+  const double bh = cb - (cb - b), bl = b - bh;
+  *e = ((ah * bh - *p) + ah * bl + al * bh) + al * bl;
+}
+
+// a.b as hi + lo, as accurate as a dot product in twice the precision.
+GQ_HD inline void dot2_6(const double* a, const double* b, double* hi, double* lo) {
+  double p, s;
+  two_prod(a[0], b[0], &p, &s);
+  for (int i = 1; i < kDim; ++i) {
+    double h, r, q;
+    two_prod(a[i], b[i], &h, &r);
+    two_sum(p, h, &p, &q);
+    s += q + r;
+  }
+  *hi = p;
+  *lo = s;
+}
+
+// Refinement steps of affine_min_norm's settled solution: each one shrinks
+// the error by about eps * cond(E), so a corral of float32-rounded rim points
+// (cond ~1e8) needs 2-3; the cap is reached only by a numerically singular
+// corral, and then the distance phase keeps its last point and lets the
+// direction floor judge its gap.
+constexpr int kRefineSteps = 8;
+
 // Minimum-norm point of the affine hull of pts[0..k): weights alpha (sum 1),
 // by Householder QR of the edge vectors e_i = p_i - p_0 (least squares
 // min |p_0 + E a|): unlike the normal equations this does not square the
 // conditioning, which matters near the optimum of a smooth set, where the
 // corral's points cluster.  False when an edge is dependent on the others to
 // `tiny` (relative to the longest edge).
+//
+// With `x` given, the solution is also settled to full relative precision
+// and x receives the point itself.  The plain point sum alpha_i p_i is only
+// accurate to ~eps * S (S = max |p_i|) however small it is, and near the
+// boundary of W, at |x| ~ 1e-8 S, that turns its direction by ~1e-8 rad:
+// enough to stop Wolfe on a wrong face whose gap certificate is swamped by
+// the noise (~eps S^2 / |x|).  The settled x and alpha solve
+//   x = sum alpha_i p_i,  sum alpha_i = 1,  (p_j - p_0).x = 0
+// by iterative refinement: residuals in twice the working precision on the
+// original points (neither the edges nor the cancelling sum rounded),
+// corrections from the QR of the rounded edges E = Q1 R:
+//   c = -r_x + r_1 p_0,  R^T z = r_e,  w = Q^T c,
+//   dx = Q [-z; w_c..],  R da = -z - w_0..c-1,  dalpha_0 = r_1 - sum da.
+// False also when the corrections do not reach rounding in kRefineSteps.
 GQ_HD inline bool affine_min_norm(const double pts[kCorral][kDim], int k, double tiny,
-                                  double* alpha) {
-  if (k == 1) { alpha[0] = 1.0; return true; }
+                                  double* alpha, double* x = nullptr) {
+  if (k == 1) {
+    alpha[0] = 1.0;
+    if (x) for (int r = 0; r < kDim; ++r) x[r] = pts[0][r];
+    return true;
+  }
   const int c = k - 1;
   double A[kDim][kCorral], V[kCorral][kDim], vvs[kCorral];
   double longest = 0.0;
@@ -290,6 +358,17 @@ GQ_HD inline bool affine_min_norm(const double pts[kCorral][kDim], int k, double
         for (int r = j; r < kDim; ++r) A[r][cc] -= s2 * V[j][r];
       }
   }
+  // y <- Q^T y, or Q y.
+  auto reflect = [&](double* y, bool transpose) {
+    for (int t = 0; t < c; ++t) {
+      const int j = transpose ? t : c - 1 - t;
+      if (!(vvs[j] > 0)) continue;
+      double s2 = 0.0;
+      for (int r = j; r < kDim; ++r) s2 += V[j][r] * y[r];
+      s2 = 2.0 * s2 / vvs[j];
+      for (int r = j; r < kDim; ++r) y[r] -= s2 * V[j][r];
+    }
+  };
   // Least squares min |y + E d| for y = p_0, then once more for the
   // residual point (one step of iterative refinement: a polytope's corral
   // then meets the rounding floor, so a repeated support point means x is
@@ -299,17 +378,11 @@ GQ_HD inline bool affine_min_norm(const double pts[kCorral][kDim], int k, double
   for (int pass = 0; pass < 2; ++pass) {
     double y[kDim];
     for (int r = 0; r < kDim; ++r) {
-      double x = pts[0][r];
-      for (int j = 1; j < k; ++j) x += alpha[j] * (pts[j][r] - pts[0][r]);
-      y[r] = -x;
+      double xr = pts[0][r];
+      for (int j = 1; j < k; ++j) xr += alpha[j] * (pts[j][r] - pts[0][r]);
+      y[r] = -xr;
     }
-    for (int j = 0; j < c; ++j) {
-      if (!(vvs[j] > 0)) continue;
-      double s2 = 0.0;
-      for (int r = j; r < kDim; ++r) s2 += V[j][r] * y[r];
-      s2 = 2.0 * s2 / vvs[j];
-      for (int r = j; r < kDim; ++r) y[r] -= s2 * V[j][r];
-    }
+    reflect(y, true);
     for (int j = c - 1; j >= 0; --j) {
       double t = y[j];
       for (int cc = j + 1; cc < c; ++cc) t -= A[j][cc] * d[cc];
@@ -320,7 +393,78 @@ GQ_HD inline bool affine_min_norm(const double pts[kCorral][kDim], int k, double
   double s = 0.0;
   for (int j = 1; j < k; ++j) s += alpha[j];
   alpha[0] = 1.0 - s;
-  return true;
+  if (!x) return true;
+
+  double smax = 0.0;
+  for (int i = 0; i < k; ++i)
+    for (int r = 0; r < kDim; ++r) smax = fmax(smax, fabs(pts[i][r]));
+  for (int r = 0; r < kDim; ++r) {
+    double xr = pts[0][r];
+    for (int j = 1; j < k; ++j) xr += alpha[j] * (pts[j][r] - pts[0][r]);
+    x[r] = xr;
+  }
+  for (int step = 0; step < kRefineSteps; ++step) {
+    // r_x = x - sum alpha_i p_i and r_1 = 1 - sum alpha_i, twice-double sums.
+    double cv[kDim];
+    for (int r = 0; r < kDim; ++r) {
+      double hi = x[r], lo = 0.0;
+      for (int i = 0; i < k; ++i) {
+        double pr, pe, t, te;
+        two_prod(-alpha[i], pts[i][r], &pr, &pe);
+        two_sum(hi, pr, &t, &te);
+        hi = t;
+        lo += te + pe;
+      }
+      cv[r] = -(hi + lo);
+    }
+    double r1 = 1.0, r1lo = 0.0;
+    for (int i = 0; i < k; ++i) {
+      double t, te;
+      two_sum(r1, -alpha[i], &t, &te);
+      r1 = t;
+      r1lo += te;
+    }
+    r1 += r1lo;
+    for (int r = 0; r < kDim; ++r) cv[r] += r1 * pts[0][r];
+    // r_e,j = p_j.x - p_0.x: once x is nearly orthogonal to the edges the
+    // two Dot2 values are close and their difference is exact (Sterbenz).
+    double h0, l0, z[kCorral];
+    dot2_6(pts[0], x, &h0, &l0);
+    for (int j = 0; j < c; ++j) {
+      double hj, lj;
+      dot2_6(pts[j + 1], x, &hj, &lj);
+      double t = (hj - h0) + (lj - l0);
+      for (int i = 0; i < j; ++i) t -= A[i][j] * z[i];  // R^T z = r_e
+      z[j] = t / A[j][j];
+    }
+    reflect(cv, true);
+    for (int j = 0; j < c; ++j) d[j] = -z[j] - cv[j];
+    for (int j = c - 1; j >= 0; --j) {
+      double t = d[j];
+      for (int cc = j + 1; cc < c; ++cc) t -= A[j][cc] * d[cc];
+      d[j] = t / A[j][j];
+    }
+    for (int j = 0; j < c; ++j) cv[j] = -z[j];
+    reflect(cv, false);  // cv is now dx
+    double dsum = 0.0, damax = 0.0, dxmax = 0.0, xmax = 0.0, amax = 1.0;
+    for (int j = 0; j < c; ++j) {
+      alpha[j + 1] += d[j];
+      dsum += d[j];
+      damax = fmax(damax, fabs(d[j]));
+    }
+    alpha[0] += r1 - dsum;
+    for (int i = 0; i < k; ++i) amax = fmax(amax, fabs(alpha[i]));
+    for (int r = 0; r < kDim; ++r) {
+      x[r] += cv[r];
+      dxmax = fmax(dxmax, fabs(cv[r]));
+      xmax = fmax(xmax, fabs(x[r]));
+    }
+    // Settled once the corrections are at the rounding of x and alpha (x at
+    // the origin, when aff(P) holds it, only to the residuals' eps^2 level).
+    if (dxmax <= 4.0 * kEps64 * (xmax + kEps64 * amax * smax) && damax <= 4.0 * kEps64 * amax)
+      return true;
+  }
+  return false;
 }
 
 // ---------------------------------------------------------------------------
@@ -368,6 +512,7 @@ class Solver {
   double x_[kDim];
   double upper_ = INFINITY, upper_dir_[kDim];
   bool inside_ = false, dist_converged_ = false, dist_stalled_ = false;
+  bool dist_floor_ = false;  // the distance gap is judged by the direction floor
   // Hull state.
   int nv_ = 0, nf_ = 0, live_ = 0, nfree_ = 0, epoch_ = 0;
   double interior_[kDim];
@@ -393,6 +538,7 @@ class Solver {
       for (int j = 0; j < kDim; ++j) r->label_dirs[k][j] = 0.0;
     }
     r->peak_facets = r->peak_horizon = r->peak_visible = r->distance_iterations = 0;
+    r->refined_iterations = r->direction_floor = 0;
   }
 
   // Support value (task-scaled when a task set is given) and point at u.
@@ -404,6 +550,18 @@ class Solver {
   }
 
   // ---- distance phase ----------------------------------------------------
+  // Wolfe's iteration in two modes.  The plain mode forms x as the weighted
+  // sum of the corral, accurate only to ~eps S however small |x| is, so its
+  // gap means nothing below the direction floor (tol_dist, ~eps S^2 / |x|),
+  // which near the boundary of W is far above the tolerance: there the
+  // plain mode can stop on a wrong face with its bounds 1e-8 S apart.
+  // Wherever the plain mode stops short of tol_abs (gap under the floor, or
+  // rounding stalls it), the corral is settled to full relative precision
+  // (affine_min_norm with x) and Wolfe goes on with settled minimizers,
+  // whose gaps are accurate to a few eps S, until the gap is within
+  // tol_abs.  Only where settling fails (a numerically singular corral, a
+  // step whose decrease rounding hides, the iteration limit) does the floor
+  // still decide CONVERGED, and Result::direction_floor records it.
   GQ_HD void distance(Result* res) {
     double u0[kDim] = {1, 0, 0, 0, 0, 0};
     o_.support(u0, cp_[0]);
@@ -412,6 +570,8 @@ class Solver {
     nc_ = 1;
     int it = 0;
     const double tiny = 1e-12;
+    bool settled = false;  // x_ is the settled minimizer of the corral's hull
+    bool settle = false;   // the plain mode stopped: settle the corral next
     while (it < c_.distance_iters) {
       double nx = sqrt(dot6(x_, x_));
       if (nx <= zero_tol_) { inside_ = true; break; }
@@ -420,38 +580,45 @@ class Solver {
       double h = o_.support(u, p);
       if (h < upper_) { upper_ = h; for (int k = 0; k < kDim; ++k) upper_dir_[k] = u[k]; }
       double lower = -nx;
-      double tabs = tol_dist(nx);
-      if (upper_ - lower <= tabs) { dist_converged_ = true; break; }
-      bool dup = false;
-      for (int i = 0; i < nc_; ++i) {
-        double d2 = 0.0;
-        for (int k = 0; k < kDim; ++k) { double t = cp_[i][k] - p[k]; d2 += t * t; }
-        if (sqrt(d2) <= dup_) dup = true;
-      }
-      // No point improves on x: for a polytope x is the nearest point.
-      if (dup || dot6(p, x_) >= dot6(x_, x_) - 0.5 * tabs * nx) {
+      if (upper_ - lower <= tol_abs(lower)) { dist_converged_ = true; break; }
+      double tabs = settled ? tol_abs(lower) : tol_dist(nx);
+      if (upper_ - lower <= tabs) settle = true;
+      if (!settle) {
+        bool dup = false;
+        for (int i = 0; i < nc_; ++i) {
+          double d2 = 0.0;
+          for (int k = 0; k < kDim; ++k) { double t = cp_[i][k] - p[k]; d2 += t * t; }
+          if (sqrt(d2) <= dup_) dup = true;
+        }
+        // No point improves on x: for a polytope x is the nearest point.
+        if (dup || dot6(p, x_) >= dot6(x_, x_) - 0.5 * tabs * nx || nc_ == kCorral) {
 #ifdef GQENG_DEBUG
-        std::fprintf(stderr, "dist stall: dup=%d gap=%g\n", (int)dup, upper_ - lower);
+          std::fprintf(stderr, "dist stop: settled=%d dup=%d k=%d gap=%g\n", (int)settled,
+                       (int)dup, nc_, upper_ - lower);
 #endif
-        dist_stalled_ = true; break; }
-      if (nc_ == kCorral) { dist_stalled_ = true; break; }
-      // Major step: add p with weight 0, then Wolfe's minor cycles.
+          settle = true;
+        }
+      }
+      if (settle && settled) { dist_stalled_ = true; dist_floor_ = true; break; }
+      // Major step: add p with weight 0, then Wolfe's minor cycles (a settle
+      // runs them on the corral alone, from its current weights).
       double P[kCorral][kDim], U[kCorral][kDim], w[kCorral];
-      bool fresh[kCorral];
       int k = nc_;
       for (int i = 0; i < k; ++i) {
         w[i] = cw_[i];
-        fresh[i] = false;
         for (int j = 0; j < kDim; ++j) { P[i][j] = cp_[i][j]; U[i][j] = cu_[i][j]; }
       }
-      for (int j = 0; j < kDim; ++j) { P[k][j] = p[j]; U[k][j] = u[j]; }
-      w[k] = 0.0;
-      fresh[k] = true;
-      ++k;
+      if (!settle) {
+        for (int j = 0; j < kDim; ++j) { P[k][j] = p[j]; U[k][j] = u[j]; }
+        w[k] = 0.0;
+        ++k;
+      }
+      const bool settling = settle, exact = settled || settle;
+      double xn[kDim] = {0, 0, 0, 0, 0, 0};
       bool ok = false;
       for (int minor = 0; minor <= 2 * kCorral + 2; ++minor) {
         double a[kCorral];
-        if (!affine_min_norm(P, k, tiny, a)) break;
+        if (!affine_min_norm(P, k, tiny, a, exact ? xn : nullptr)) break;
         bool interior = true;
         for (int i = 0; i < k; ++i) if (!(a[i] > 0)) interior = false;
         if (interior) { for (int i = 0; i < k; ++i) w[i] = a[i]; ok = true; break; }
@@ -470,7 +637,7 @@ class Solver {
         for (int i = 0; i < k; ++i) {
           double wi = w[i] + theta * (a[i] - w[i]);
           if (i == drop || !(wi > 0)) continue;
-          w[kk] = wi; tot += wi; fresh[kk] = fresh[i];
+          w[kk] = wi; tot += wi;
           for (int j = 0; j < kDim; ++j) { P[kk][j] = P[i][j]; U[kk][j] = U[i][j]; }
           ++kk;
         }
@@ -478,23 +645,33 @@ class Solver {
         if (k == 0 || !(tot > 0)) break;
         for (int i = 0; i < k; ++i) w[i] /= tot;
       }
-      double xn[kDim] = {0, 0, 0, 0, 0, 0};
-      if (ok) for (int i = 0; i < k; ++i) for (int j = 0; j < kDim; ++j) xn[j] += w[i] * P[i][j];
-      // Wolfe's |x| decreases strictly in exact arithmetic.  Near the optimum
-      // of a smooth set the corral's points cluster and the affine solve
-      // becomes singular to rounding; then take a Frank-Wolfe step instead
-      // (line search from x toward p, which strictly decreases |x| since p
-      // passed the progress test) over the corral plus p, if it has room.
-      if (!ok || sqrt(dot6(xn, xn)) >= nx) {
+      // A settled x is the minimizer itself; its weights sum to 1 to rounding.
+      if (ok && !exact)
+        for (int i = 0; i < k; ++i) for (int j = 0; j < kDim; ++j) xn[j] += w[i] * P[i][j];
+      if (settling) {
+        if (!ok) { dist_stalled_ = true; dist_floor_ = true; break; }
+        settle = false;
+        settled = true;
+      } else if (!ok || sqrt(dot6(xn, xn)) >= nx) {
+        // Settled steps stop here: their |x| is accurate to eps |x|, so a
+        // step that does not decrease it is a rounding stall.
+        if (settled) { dist_stalled_ = true; dist_floor_ = true; break; }
+        // Wolfe's |x| decreases strictly in exact arithmetic.  Near the
+        // optimum of a smooth set the corral's points cluster and the affine
+        // solve becomes singular to rounding; then take a Frank-Wolfe step
+        // instead (line search from x toward p, which strictly decreases |x|
+        // since p passed the progress test) over the corral plus p, if it
+        // has room; if not, the plain mode has stopped.
         double d[kDim];
         for (int j = 0; j < kDim; ++j) d[j] = p[j] - x_[j];
         double dd = dot6(d, d);
         double theta = dd > 0 ? fmin(fmax(-dot6(x_, d) / dd, 0.0), 1.0) : 0.0;
         if (!(theta > 0) || nc_ >= kCorral) {
 #ifdef GQENG_DEBUG
-          std::fprintf(stderr, "dist stall: ok=%d k=%d gap=%g\n", (int)ok, k, upper_ - lower);
+          std::fprintf(stderr, "dist stop: ok=%d k=%d gap=%g\n", (int)ok, k, upper_ - lower);
 #endif
-          dist_stalled_ = true; break;
+          settle = true;
+          continue;
         }
         k = nc_ + 1;
         for (int i = 0; i < nc_; ++i) {
@@ -513,11 +690,15 @@ class Solver {
         for (int j = 0; j < kDim; ++j) { cp_[i][j] = P[i][j]; cu_[i][j] = U[i][j]; }
       }
       for (int j = 0; j < kDim; ++j) x_[j] = xn[j];
-      ++it;
+      if (exact) ++res->refined_iterations;
+      // A settle adds no point (and happens once): not a major iteration.
+      if (!settling) ++it;
     }
     if (!inside_ && !dist_converged_ && !dist_stalled_) {
-      // Iteration limit: one last check of the origin.
+      // Iteration limit: one last check of the origin; otherwise the floor
+      // decides (settling did not get to finish).
       if (sqrt(dot6(x_, x_)) <= zero_tol_) inside_ = true;
+      else dist_floor_ = true;
     }
     res->distance_iterations = it;
     res->iterations = it;
@@ -950,7 +1131,11 @@ class Solver {
     if (!inside_) {
       lower = -nx;
       upper = t_.active() ? fmin(upper_, 0.0) : upper_;
-      converged = dist_converged_ || upper - lower <= tol_dist(nx);
+      // The direction floor counts only where settling failed: a settled
+      // gap is exact to a few eps S, and an open one is a real gap.
+      const bool closed = dist_converged_ || upper - lower <= tol_abs(lower);
+      converged = closed || (dist_floor_ && upper - lower <= tol_dist(nx));
+      res->direction_floor = converged && !closed;
       // A stalled distance phase is optimal to rounding; an open gap above
       // the floor then means the oracle's rounding stopped Wolfe.
       if (!converged && dist_stalled_) degenerate = true;

@@ -208,14 +208,20 @@ FFI_HORIZON_MAX = 4096
 GAP_FLOOR_ULPS_IN = 0.5
 VISIBLE_ULPS_IN = 0.25
 DUPLICATE_ULPS_IN = 0.25
-# Rounding floor of a non-force-closure gap, in float64 ulps of S^2 / |x|
-# (|x| = the distance of the origin from W): the separating direction
-# -x / |x| is only known to eps S / |x| in angle, so the upper bound h_W(u)
-# carries an error of about eps S^2 / |x|.  Measured: Wolfe's method stalls
-# at 0.45-0.5 of that on the near-boundary grasps of the shared meshes
-# (gaps 4e-13 to 2.5e-12 S at |x| = 3e-4 to 4e-5 S), which the flat floor
-# (GAP_FLOOR_ULPS_64) called DEGENERATE; 16 leaves a 30x margin.  The value
-# (-|x|) is accurate to eps regardless: only the certificate is this wide.
+# Rounding floor of a non-force-closure gap of the plain Wolfe iteration, in
+# float64 ulps of S^2 / |x| (|x| = the distance of the origin from W): x is
+# a sum of points of norm S, so the separating direction -x / |x| is only
+# known to eps S / |x| in angle and the upper bound h_W(u) to about
+# eps S^2 / |x| (measured: the plain iteration stalls at 0.45-0.5 of that on
+# the near-boundary grasps of the shared meshes).  The compiled engine's
+# distance phase stops its plain mode there and settles the corral
+# (kernels/engine/solver.hpp: x to full relative precision, then Wolfe on
+# settled points down to the ordinary tolerance), because at |x| ~ 1e-8 S
+# this floor is ~1e-7 S and hid wrong faces and bounds straddling zero.
+# The floor now decides CONVERGED only where settling fails (a numerically
+# singular corral, a rounding-level step, the iteration limit), and those
+# rows are counted (Solution.diagnostics["direction_floor"]); 16 leaves a
+# 30x margin over the measured stall.
 DIRECTION_ULPS_64 = 16.0
 # Contacts per grasp / summands per Minkowski sum the compiled oracles hold
 # (fixed local arrays in kernels/engine/support.hpp).

@@ -38,6 +38,13 @@ _NORM_CODES = {"l1": 0, "linf": 1, "linf0": 2}
 _TASK_CODES = {None: 0, "polytope": 1, "ellipsoid": 2}
 _HANDLERS = ("contacts", "points", "minkowski")
 _GPU_LAYOUTS = {"soa": 0, "contiguous": 1}
+# Per-grasp diagnostics, in the order of kernels/engine/handler.hpp's
+# write_result: buffer high-water marks, distance-phase major iterations,
+# solves on settled points (0: the plain Wolfe iteration closed the gap or
+# found the origin), and 1 where CONVERGED rests only on the direction floor
+# (DIRECTION_ULPS_64) because settling the distance phase failed.
+DIAGNOSTICS = ("peak_facets", "peak_horizon", "peak_visible", "distance_iterations",
+               "refined_iterations", "direction_floor")
 _registered: set = set()
 _cuda_state: dict = {}
 
@@ -169,7 +176,7 @@ def _out_types(batch, dtype, label_shape, label_dtype):
         jax.ShapeDtypeStruct(B, dtype),            # task scale
         jax.ShapeDtypeStruct(B, jnp.int32),        # status
         jax.ShapeDtypeStruct(B, jnp.int32),        # iterations
-        jax.ShapeDtypeStruct(B + (4,), jnp.int32),  # diagnostics
+        jax.ShapeDtypeStruct(B + (len(DIAGNOSTICS),), jnp.int32),
         jax.ShapeDtypeStruct(B + label_shape, label_dtype),
     )
 
@@ -216,6 +223,5 @@ def solve_batched(oracles, fparams, iparams, task: Optional[TaskSupport] = None)
     boundary = (status & int(Status.BOUNDARY)) != 0
     q = Quality(value=lower, lower=lower, upper=upper, force_closure=(lower > 0) & ~boundary,
                 iterations=iterations, status=status, direction=direction)
-    diagnostics = {"peak_facets": diag[..., 0], "peak_horizon": diag[..., 1],
-                   "peak_visible": diag[..., 2], "distance_iterations": diag[..., 3]}
+    diagnostics = {k: diag[..., i] for i, k in enumerate(DIAGNOSTICS)}
     return Solution(q, labels, weights, task_scale, diagnostics)

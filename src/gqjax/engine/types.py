@@ -26,6 +26,10 @@ class Status(enum.IntFlag):
     CONVERGED: ``upper - lower <= max(tol * max(|Q|, Q_FLOOR S), floor)``,
       the floor being the rounding level of the arithmetic
       (:func:`gqjax.defaults.gap_floor`); for polytopes: the exact value.
+      (The compiled engine's one exception: a non-force-closure row whose
+      distance phase could not be settled may converge on the wider
+      direction floor, ``defaults.DIRECTION_ULPS_64``; its
+      ``diagnostics["direction_floor"]`` is 1.)
     NOT_FORCE_CLOSURE: certified not force closure: ``upper <= 0``, or
       converged with ``lower <= 0`` outside the BOUNDARY band (W flat too).
       A row whose open bounds straddle zero gets neither this flag nor
@@ -207,7 +211,10 @@ class Solution(NamedTuple):
         the optimum (nearest facet's vertices, or the distance corral).
       weights: (..., 7) their convex weights.
       task_scale: h_K at the optimal direction (1 for Ferrari-Canny).
-      diagnostics: dict of buffer high-water marks (peak facets/horizon/visible).
+      diagnostics: dict of per-row solver counters: buffer high-water marks
+        (peak facets/horizon/visible), distance-phase iterations; the
+        compiled backend adds ``refined_iterations`` and ``direction_floor``
+        (:data:`gqjax.engine.ffi.DIAGNOSTICS`).
     """
 
     quality: Quality
