@@ -1,7 +1,10 @@
 """Issue 19's CPU benchmark: the default ferrari_canny (compiled engine) against
 single-thread reference.pqh_gws on the same mesh grasps, in one run.
 
-    python benchmarks/bench_engine_cpu.py [--grasps 1024] [--mesh PATH]
+    python benchmarks/bench_engine_cpu.py [--grasps 1024] [--mesh PATH] [--no-jax-backend]
+
+``--no-jax-backend`` skips the JAX backend's timing (minutes on a 2-core
+box), for before/after runs of a change to the compiled solver alone.
 
 Writes benchmarks/results/engine_cpu.json (device, versions, parameters).
 """
@@ -51,6 +54,7 @@ def main():
     ap.add_argument("--grasps", type=int, default=1024)
     ap.add_argument("--mesh", default=str(SHARED) if SHARED.exists() else "")
     ap.add_argument("--out", default=str(R / "results" / "engine_cpu.json"))
+    ap.add_argument("--no-jax-backend", action="store_true")
     a = ap.parse_args()
     if a.mesh:
         mesh = trimesh.load(a.mesh, force="mesh")
@@ -68,16 +72,17 @@ def main():
         model = gqjax.GraspModel(friction=mu, cone=cone, norm=norm, torque_scale=scale)
         p32, n32 = p.astype(np.float32), n.astype(np.float32)
         q, first, run = timed(lambda: gqjax.ferrari_canny(p32, n32, model))
-        jq, jfirst, jrun = timed(lambda: gqjax.ferrari_canny(
-            p32, n32, model, config=gqjax.Config(backend="jax")), repeats=1)
         st = np.asarray(q.status)
         row = dict(workload=label, m=m, cone=str(cone), norm=norm, friction=mu, dtype="float32",
                    grasps=a.grasps, first_call_s=first, run_s=run,
                    grasps_per_s=a.grasps / run,
-                   jax_backend_first_call_s=jfirst, jax_backend_run_s=jrun,
-                   jax_backend_grasps_per_s=a.grasps / jrun,
                    degenerate=int(np.sum(st & 4 > 0)), converged=int(np.sum(st & 1 > 0)),
                    force_closure=int(np.sum(np.asarray(q.force_closure))))
+        if not a.no_jax_backend:
+            _, jfirst, jrun = timed(lambda: gqjax.ferrari_canny(
+                p32, n32, model, config=gqjax.Config(backend="jax")), repeats=1)
+            row.update(jax_backend_first_call_s=jfirst, jax_backend_run_s=jrun,
+                       jax_backend_grasps_per_s=a.grasps / jrun)
         if cone != "exact":
             W = [np.asarray(wrench.contact_wrench_sets(p32[i].astype(np.float64),
                                                        n32[i].astype(np.float64), model)).reshape(-1, 6)

@@ -2,10 +2,13 @@
 
 Three measurements through the public calls (CPU handler, default backend):
 
-* status counts (DEGENERATE, MAX_ITERATIONS, CAPACITY) on ``--grasps``
-  surface grasps of each shared mesh (../shared/meshes), for L1 m=2..6 with
-  k = 8, 4, 8, 16, 32 and exact cones (L1 m=3/4, L-inf m=4/5), in float64
-  and float32;
+* status counts (DEGENERATE, MAX_ITERATIONS, CAPACITY, NOT_FORCE_CLOSURE,
+  BOUNDARY) on ``--grasps`` surface grasps of each shared mesh
+  (../shared/meshes), for L1 m=2..6 with k = 8, 4, 8, 16, 32 and exact
+  cones (L1 m=3/4, L-inf m=4/5), in float64 and float32, and from the
+  solver's diagnostics (a second, raw call) the rows whose distance phase
+  was settled and those whose CONVERGED rests on the direction floor alone
+  (DIRECTION_ULPS_64; absent from a build without those diagnostics);
 * the solver's buffer high-water marks (live facets, horizon, visible) on
   512 float32 box and bottle grasps per workload: what sized the GPU's lean
   buffers (gqjax.defaults.FFI_GPU_*);
@@ -45,12 +48,37 @@ def surface(mesh, n, m, seed):
     return p, -np.asarray(mesh.face_normals)[faces].reshape(n, m, 3)
 
 
+def distance_diagnostics(gqjax, p, nrm, model):
+    """Settled and direction-floor row counts of one batch (raw solver call
+    with the default buffers; ``None`` where the build has no such
+    diagnostics)."""
+    import jax.numpy as jnp
+
+    from gqjax import engine
+    from gqjax.metrics import gws as metrics
+
+    B, m = p.shape[:2]
+    gen = m * (model.edges if model.linearized else 0)
+    rc = gqjax.Config().resolve(p.dtype, exact=not model.linearized, generators=gen)
+    _, _, prm = engine.call_args(rc, contacts=m, norm=model.norm)
+    _, sol = metrics.contact_quality(jnp.asarray(p), jnp.asarray(nrm), jnp.ones((B, m), bool),
+                                     model.per_grasp((B,), m, p.dtype), None, backend="ffi",
+                                     params=prm)
+    d = sol.diagnostics
+    if "direction_floor" not in d:
+        return None, None
+    return (int(np.sum(np.asarray(d["refined_iterations"]) > 0)),
+            int(np.sum(np.asarray(d["direction_floor"]) > 0)))
+
+
 def status_rates(gqjax, meshes, n):
     rows = []
     for (m, cone, norm, mu) in STATUS_CASES:
         for dt in (np.float64, np.float32):
             tot = dict(m=m, cone=str(cone), norm=norm, friction=mu, dtype=np.dtype(dt).name,
-                       grasps=0, degenerate=0, max_iterations=0, capacity=0, per_mesh={})
+                       grasps=0, degenerate=0, max_iterations=0, capacity=0,
+                       not_force_closure=0, boundary=0, settled=0, direction_floor=0,
+                       per_mesh={})
             for name, mesh in meshes.items():
                 p, nrm = surface(mesh, n, m, seed=m)
                 scale = float(1 / np.max(np.linalg.norm(mesh.vertices - mesh.centroid, axis=1)))
@@ -61,11 +89,19 @@ def status_rates(gqjax, meshes, n):
                 tot["degenerate"] += d
                 tot["max_iterations"] += int(np.sum(st & int(gqjax.Status.MAX_ITERATIONS) > 0))
                 tot["capacity"] += int(np.sum(st & int(gqjax.Status.CAPACITY) > 0))
+                tot["not_force_closure"] += int(
+                    np.sum(st & int(gqjax.Status.NOT_FORCE_CLOSURE) > 0))
+                tot["boundary"] += int(np.sum(st & int(gqjax.Status.BOUNDARY) > 0))
                 tot["per_mesh"][name] = d
+                settled, floor = distance_diagnostics(gqjax, p.astype(dt), nrm.astype(dt), model)
+                for key, v in (("settled", settled), ("direction_floor", floor)):
+                    tot[key] = None if v is None or tot[key] is None else tot[key] + v
             tot["degenerate_fraction"] = tot["degenerate"] / tot["grasps"]
             rows.append(tot)
             print(f"m={m} {cone} {norm} {tot['dtype']}: DEGENERATE {tot['degenerate']}/"
-                  f"{tot['grasps']}", flush=True)
+                  f"{tot['grasps']}, NOT_FORCE_CLOSURE {tot['not_force_closure']}, BOUNDARY "
+                  f"{tot['boundary']}, settled {tot['settled']}, direction floor "
+                  f"{tot['direction_floor']}", flush=True)
     return rows
 
 
