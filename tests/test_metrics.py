@@ -460,3 +460,26 @@ def test_gradients_match_finite_differences(cone, norm):
                                    rtol=2e-3, atol=1e-6)
         checked += 1
     assert checked >= 4
+
+
+def test_envelope_gradient_keeps_the_value_bits():
+    """The gradient surrogate adds exactly zero to the value in the forward
+    pass: a float32 value near 0 beside a surrogate of size S keeps its
+    outward rounding (``(v + s) - s`` rounded it away, once giving lower >
+    upper by ~1e-16 S)."""
+    from gqjax.engine import Quality, Solution
+    from gqjax.metrics import gws
+
+    class Oracle:
+        def optimal_point(self, labels, weights, u):
+            return jnp.full((6,), 0.3711, jnp.float32)
+
+    v = jnp.float32(-1.2345678e-9)
+    q = Quality(value=v, lower=v, upper=jnp.float32(-1.2e-9), status=jnp.int32(1),
+                iterations=jnp.int32(3), force_closure=jnp.bool_(False),
+                direction=jnp.full((6,), 1 / np.sqrt(6), jnp.float32))
+    sol = Solution(q, jnp.zeros((7,), jnp.int32), jnp.zeros((7,), jnp.float32),
+                   jnp.float32(1.0), {})
+    out = gws._with_gradient(sol, Oracle())
+    assert float(out.value) == float(v) and float(out.lower) == float(v)
+    assert float(out.lower) <= float(out.upper)

@@ -54,7 +54,9 @@ def _with_gradient(sol: Solution, oracle_grad) -> Quality:
     u = sg(q.direction)
     x_star = oracle_grad.optimal_point(sol.labels, sg(sol.weights), u)
     surrogate = dot(u, x_star) / sg(sol.task_scale)
-    value = sg(q.value) + surrogate - sg(surrogate)
+    # (s - sg(s)) is exactly 0 in the forward pass, so the value keeps its
+    # outward rounding; (v + s) - s would round it away when |s| >> |v|.
+    value = sg(q.value) + (surrogate - sg(surrogate))
     return q._replace(value=value, lower=value)
 
 
