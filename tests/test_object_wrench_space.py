@@ -202,9 +202,9 @@ def test_ows_non_watertight_falls_back_to_centroid(sphere_mesh, tmp_path):
     np.testing.assert_allclose(pts, ref, atol=1e-15)
 
 
-def test_ows_mesh_loads_from_path(object_meshes, tmp_path):
-    path = tmp_path / "lemon.stl"
-    object_meshes["lemon"].export(path)
+def test_ows_mesh_loads_from_path(tmp_path):
+    path = tmp_path / "can.stl"       # 40 faces: a few hundred OWS vertices in < 1 s
+    trimesh.creation.cylinder(radius=0.03, height=0.1, sections=10).export(path)
     V = object_wrench_space(path, MU, torque_scale="radius", cone_samples=3, cache_dir=tmp_path)
     assert V.ndim == 2 and V.shape[1] == 6 and len(V) > 100
     assert np.all(np.isfinite(V))
