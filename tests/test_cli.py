@@ -510,7 +510,7 @@ def test_validate_states_protocol_and_writes_results(tmp_path, capsys, monkeypat
     assert calls["batches"] == [8, 8]
     for needle in ("validated 16 grasps", "chunks of 8", "1 grasps with non-finite", "3 x m g", "1 x m g",
                    "100 steps of 2 ms", "150 steps (0.3 s)", "< 8 mm", "< 10 deg",
-                   "pyramidal cones, condim 3", "solref 0.004 1",
+                   "elliptic cones, condim 3", "solref 0.004 1",
                    "solimp 0.99 0.999 0.0005 0.5 2", "margin 0, gap 0", "balanced:",
                    "in equilibrium (balanced)"):
         assert needle in text, needle

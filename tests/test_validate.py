@@ -241,6 +241,49 @@ def test_calibration_below_needed_friction_fails():
     assert high.balanced[1] and high.success[1]
 
 
+def _sticking_response(points, forces, kp, load):
+    """Contact forces of fingertip springs (stiffness kp, isotropic) that
+    stick to a rigid object loaded by the wrench ``load`` (6,) at the origin:
+    the object moves by the twist u of K u = load, each finger's force
+    changes by -kp (du + dtheta x p_i)."""
+    def skew(v):
+        return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+    g = [np.hstack([np.eye(3), -skew(p)]) for p in points]
+    u = np.linalg.solve(kp * sum(x.T @ x for x in g), load)
+    return np.array([f - kp * x @ u for f, x in zip(forces, g)])
+
+
+def test_calibration_friction_is_coulomb_in_every_direction():
+    """Friction mu means Coulomb's cone |f_t| <= mu f_n, whatever the
+    tangential direction. Two fingers on the +x face and one on -x: under a
+    +z load of 1 m g the fingers' compliant (sticking) response asks finger 1
+    for |f_t| / f_n = 0.45, inside the cone of mu 0.5, but along a direction
+    31 degrees off MuJoCo's contact-frame axis, where its pyramidal cone
+    (|f_t1| + |f_t2| <= mu f_n) only has 0.5 / (cos 31 + sin 31) = 0.36: the
+    pyramid let that finger slide and drop the box (13.6 mm, 62 degrees,
+    CPU MuJoCo), the Coulomb cone holds it (0.8 mm, 2 degrees)."""
+    points = np.array([[0.05, -0.019, -0.009], [0.05, -0.013, 0.019], [-0.05, 0.003, -0.003]])
+    normals = np.array([[-1.0, 0, 0], [-1.0, 0, 0], [1.0, 0, 0]])
+    r = validate.simulate(_box(), (np.stack([points] * 3), np.stack([normals] * 3)),
+                          friction=0.5)
+    s = r.settings
+    assert s["cone"] == "elliptic"
+    # The premise, from the squeeze the simulation applied.
+    f = _sticking_response(points, r.squeeze_forces[0], s["kp"],
+                           np.r_[0.0, 0.0, s["weight"], 0.0, 0.0, 0.0])
+    fn = np.einsum("md,md->m", f, normals)
+    ft = f - fn[:, None] * normals
+    e = np.asarray(validate.cone_edges(normals, 1.0, "mujoco"))
+    t1, t2 = e[:, 0] - normals, e[:, 2] - normals
+    coulomb = np.linalg.norm(ft, axis=1) / fn
+    pyramid = (np.abs(np.einsum("md,md->m", ft, t1)) + np.abs(np.einsum("md,md->m", ft, t2))) / fn
+    assert np.all(coulomb < 0.47) and pyramid[1] > 0.6
+    assert np.all(r.success)
+    assert np.max(r.displacement[:, 4]) < 0.2 * s["max_displacement"]
+    assert np.max(r.rotation[:, 4]) < 0.5 * s["max_rotation"]
+
+
 # --- the rest of the fingertip mode -----------------------------------------
 
 def test_half_space_grasp_fails(result):
@@ -285,7 +328,7 @@ def test_result_shapes_settings_and_protocol(result):
     lines = validate.protocol_lines(s)
     text = "\n".join(lines)
     for needle in ("3 x m g", "1 x m g", "100 steps of 2 ms", "150 steps", "< 10 mm",
-                   "< 10 deg", "pyramidal", "condim 3", "solref 0.004 1",
+                   "< 10 deg", "elliptic", "condim 3", "solref 0.004 1",
                    "solimp 0.99 0.999 0.0005 0.5 2", "margin 0", "balanced"):
         assert needle in text, needle
 
@@ -325,6 +368,7 @@ def test_chunks_progress_and_determinism(result):
     (dict(mask=np.ones((2, 2), bool)), "mask"),
     (dict(squeeze_steps=0), "squeeze_steps"),
     (dict(condim=5), "condim"),
+    (dict(cone="round"), "cone"),
     (dict(squeeze_mode="firm"), "squeeze_mode"),
     (dict(batch_size=0), "batch_size"),
 ])

@@ -604,6 +604,23 @@ VALIDATE_ROLLING_FRICTION = 0.0001
 # CPU MuJoCo does.
 VALIDATE_SOLVER_ITERATIONS = 20
 VALIDATE_LS_ITERATIONS = 8
+# MuJoCo friction cone of the simulation (option/cone): "elliptic" is
+# Coulomb's cone |f_t| <= mu f_n, what friction mu means here and in the
+# exact-cone metric.  MuJoCo's "pyramidal" cone is |f_t1| + |f_t2| <= mu f_n
+# in its contact frame: only mu / sqrt(2) along the frame's diagonals.  On the
+# 96 random 4-contact box grasps of bench_validate --quick (mu 0.5) the
+# pyramid let fingers slide where the fingers' compliant response asked for
+# friction inside Coulomb's cone (3 of the 10 top-decile force-closure grasps
+# held, against 6 with elliptic cones, same squeeze; 4 -> 11 of 96 in all),
+# and its soft edges crept and chattered: in the 0.2 s squeeze the object
+# crept 0.48 mm/s (median; 0.31 elliptic) and fingertips lost and re-hit
+# the object 115 times over the 23 balanced grasps (39 elliptic), re-hitting
+# 0.5 mm deep (CPU MuJoCo, which gave MJX's outcomes bit for bit in float64).
+# The earlier note that elliptic cones "diverged under tangential loads" was
+# not reproduced: in MJX (float32) no state went non-finite on those 128
+# random and planned grasps; CPU MuJoCo's Newton stopped short on 3 of 64792
+# steps with 8 line-search iterations (none with 20; same outcomes in MJX).
+VALIDATE_CONE = "elliptic"
 # Object density (kg/m^3) when no mass is given; masked fingertips are parked
 # this many hull extents away.
 VALIDATE_DENSITY = 1000.0

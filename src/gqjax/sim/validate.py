@@ -26,9 +26,10 @@ section "Validation protocol"):
    * ``"balanced"`` (default): contact forces ``f_i`` in equilibrium for the
      grasp, ``sum_i f_i = 0`` and ``sum_i p_i x f_i = 0``, from the grasp's
      own wrench set: :func:`balanced_squeeze`, a small LP per grasp (batched,
-     JAX, float64): non-negative weights on the 4 edges of each contact's
-     friction cone as MJX simulates it (its pyramid ``n +- mu t1``,
-     ``n +- mu t2`` in the contact frame it builds from the normal), unit
+     JAX, float64): non-negative weights on the 4 edges ``n +- mu t1``,
+     ``n +- mu t2`` of each contact's friction cone in the contact frame MJX
+     builds from the normal (MJX's pyramid, inscribed in the simulated
+     Coulomb cone), unit
      total normal force, zero net wrench, maximising the least edge weight
      (forces well inside their cones, every finger pressing); scaled so the
      strongest finger presses with ``F = squeeze x m g`` (3 m g). A grasp
@@ -61,14 +62,17 @@ section "Validation protocol"):
    degrees) from its initial pose, and in each of the six directions the
    disturbance moved and turned it less than the same thresholds from the
    squeezed pose by the end of its 0.3 s.
-6. **Contacts in MuJoCo.** Pyramidal friction cones, ``condim`` 3
-   (frictional point contact; 4 adds torsional friction), sliding friction
-   ``mu`` on every geom (torsional 0.005, rolling 0.0001: used only with
-   condim 4 / 6), solref ``(2 x timestep, 1)`` = (0.004 s, 1), solimp
-   ``(0.99, 0.999, 0.0005, 0.5, 2)``, margin 0, gap 0; Euler integrator,
-   Newton solver with up to 20 iterations and 8 line-search iterations. Elliptic
-   cones with these stiff contacts diverged under tangential loads (CPU
-   MuJoCo check), and MuJoCo's default softness lets a loaded contact creep.
+6. **Contacts in MuJoCo.** Elliptic friction cones (``cone``): Coulomb's
+   ``|f_t| <= mu f_n`` in every tangential direction (MuJoCo's pyramidal
+   cone, an option, is ``|f_t1| + |f_t2| <= mu f_n`` in its contact frame,
+   ``mu / sqrt(2)`` along the frame's diagonals, and its soft edges crept
+   and chattered; ``gqjax.defaults.VALIDATE_CONE`` has the measurements),
+   ``condim`` 3 (frictional point contact; 4 adds torsional friction),
+   sliding friction ``mu`` on every geom (torsional 0.005, rolling 0.0001:
+   used only with condim 4 / 6), solref ``(2 x timestep, 1)`` = (0.004 s,
+   1), solimp ``(0.99, 0.999, 0.0005, 0.5, 2)``, margin 0, gap 0; Euler
+   integrator, Newton solver with up to 20 iterations and 8 line-search
+   iterations. MuJoCo's default softness lets a loaded contact creep.
 
 Everything runs as one jitted function vmapped over grasps and directions
 (:class:`mujoco.mjx.Data`; the MJX model is shared; only ``qpos``, ``ctrl``
@@ -123,6 +127,9 @@ SQUEEZE_STEPS = defaults.VALIDATE_SQUEEZE_STEPS
 DISTURB_STEPS = defaults.VALIDATE_DISTURB_STEPS
 SOLVER_ITERATIONS = defaults.VALIDATE_SOLVER_ITERATIONS
 LS_ITERATIONS = defaults.VALIDATE_LS_ITERATIONS
+CONE = defaults.VALIDATE_CONE
+#: Friction cones :func:`simulate` accepts (MuJoCo's ``option/cone``).
+CONES = ("elliptic", "pyramidal")
 SOLREF_TIMESTEPS = defaults.VALIDATE_SOLREF_TIMESTEPS
 SOLIMP = tuple(defaults.VALIDATE_SOLIMP)
 DENSITY = defaults.VALIDATE_DENSITY
@@ -558,14 +565,17 @@ def _positive(name, value):
 
 # --- model -------------------------------------------------------------------
 
+def _check_cone(cone):
+    if cone not in CONES:
+        raise ValueError(f"cone must be one of {CONES}, got {cone!r}")
+
+
 def _fmt(a) -> str:
     return " ".join(f"{x:.10g}" for x in np.ravel(a))
 
 
 def _mjcf(hull, m: int, *, mass, friction, radius, kp, damping, finger_mass, timestep,
-          iterations, ls_iterations, condim) -> str:
-    # Pyramidal cones (MuJoCo's default): elliptic cones with these stiff
-    # contacts diverged under a tangential load in the CPU check above.
+          iterations, ls_iterations, condim, cone) -> str:
     """MJCF text: a free object (hull mesh) and ``m`` slide-jointed fingertips."""
     fingers, actuators = [], []
     for i in range(m):
@@ -584,7 +594,7 @@ def _mjcf(hull, m: int, *, mass, friction, radius, kp, damping, finger_mass, tim
     return f"""
 <mujoco model="gqjax_validate">
   <compiler inertiafromgeom="true" boundmass="1e-9" boundinertia="1e-12"/>
-  <option timestep="{timestep:.10g}" gravity="0 0 0" cone="pyramidal" iterations="{iterations}"
+  <option timestep="{timestep:.10g}" gravity="0 0 0" cone="{cone}" iterations="{iterations}"
           ls_iterations="{ls_iterations}" integrator="Euler"/>
   <asset><mesh name="hull" vertex="{_fmt(hull.vertices)}" face="{_fmt(hull.faces.astype(int))}"/>
   </asset>
@@ -617,7 +627,7 @@ def _object_of(mesh, friction, mass):
 def build_model(mesh, num_contacts: int, *, friction: float, mass: Optional[float] = None,
                 fingertip_radius: Optional[float] = None, squeeze: float = SQUEEZE_RATIO,
                 timestep: float = TIMESTEP, iterations: int = SOLVER_ITERATIONS,
-                ls_iterations: int = LS_ITERATIONS, condim: int = 3):
+                ls_iterations: int = LS_ITERATIONS, condim: int = 3, cone: str = CONE):
     """The MuJoCo model of an object hull and ``num_contacts`` fingertips.
 
     Args:
@@ -631,6 +641,9 @@ def build_model(mesh, num_contacts: int, *, friction: float, mass: Optional[floa
       timestep, iterations, ls_iterations: MuJoCo options.
       condim: contact dimensionality (3: point contact with friction;
         4: adds torsional friction, the soft-finger model).
+      cone: MuJoCo friction cone, ``"elliptic"`` (Coulomb's circular cone of
+        ``friction``) or ``"pyramidal"`` (MuJoCo's 4-edge pyramid
+        ``|f_t1| + |f_t2| <= mu f_n``).
 
     Returns:
       ``(mujoco.MjModel, settings dict)``.
@@ -643,6 +656,7 @@ def build_model(mesh, num_contacts: int, *, friction: float, mass: Optional[floa
     squeeze = _positive("squeeze", squeeze)
     if condim not in (3, 4, 6):
         raise ValueError(f"condim must be 3, 4 or 6, got {condim}")
+    _check_cone(cone)
     depth = SQUEEZE_DEPTH_REL * radius
     weight = mass * GRAVITY
     kp = squeeze * weight / depth
@@ -651,13 +665,14 @@ def build_model(mesh, num_contacts: int, *, friction: float, mass: Optional[floa
     damping = float(2.0 * np.sqrt(kp * finger_mass))
     xml = _mjcf(hull, num_contacts, mass=mass, friction=mu, radius=radius, kp=kp,
                 damping=damping, finger_mass=finger_mass, timestep=timestep,
-                iterations=int(iterations), ls_iterations=int(ls_iterations), condim=condim)
+                iterations=int(iterations), ls_iterations=int(ls_iterations), condim=condim,
+                cone=cone)
     model = mujoco.MjModel.from_xml_string(xml)
     settings = dict(friction=mu, mass=mass, weight=weight, fingertip_radius=radius,
                     squeeze_ratio=squeeze, squeeze_force=squeeze * weight, squeeze_depth=depth,
                     kp=kp, damping=damping, finger_mass=finger_mass, timestep=timestep,
                     solver_iterations=int(iterations), ls_iterations=int(ls_iterations),
-                    condim=condim, cone="pyramidal",
+                    condim=condim, cone=cone,
                     solref=[SOLREF_TIMESTEPS * timestep, 1.0], solimp=list(SOLIMP),
                     hull_vertices=int(len(hull.vertices)), extent=extent,
                     object="convex hull (trimesh)", gravity_in_model=0.0,
@@ -689,7 +704,7 @@ def _hand_spec(hand):
 def build_hand_model(mesh, hand, *, friction: float, mass: Optional[float] = None,
                      squeeze: float = SQUEEZE_RATIO, timestep: float = TIMESTEP,
                      iterations: int = SOLVER_ITERATIONS, ls_iterations: int = LS_ITERATIONS,
-                     condim: int = 3):
+                     condim: int = 3, cone: str = CONE):
     """The MuJoCo model of a hand (fixed base) and a free object hull.
 
     The hand's MJCF is re-read and edited through ``mujoco.MjSpec``:
@@ -714,7 +729,7 @@ def build_hand_model(mesh, hand, *, friction: float, mass: Optional[float] = Non
     Args:
       mesh: ``trimesh.Trimesh`` or path; its convex hull is the object.
       hand: :class:`gqjax.hands.Hand` loaded from a file or a built-in.
-      friction, mass, squeeze, timestep, iterations, ls_iterations, condim:
+      friction, mass, squeeze, timestep, iterations, ls_iterations, condim, cone:
         as :func:`build_model`.
 
     Returns:
@@ -733,6 +748,7 @@ def build_hand_model(mesh, hand, *, friction: float, mass: Optional[float] = Non
     squeeze = _positive("squeeze", squeeze)
     if condim not in (3, 4, 6):
         raise ValueError(f"condim must be 3, 4 or 6, got {condim}")
+    _check_cone(cone)
     weight = mass * GRAVITY
     force = squeeze * weight
     depth = HAND_SQUEEZE_DEPTH_REL * extent
@@ -757,7 +773,8 @@ def build_hand_model(mesh, hand, *, friction: float, mass: Optional[float] = Non
     spec.option.timestep = timestep
     spec.option.iterations = int(iterations)
     spec.option.ls_iterations = int(ls_iterations)
-    spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    spec.option.cone = (mujoco.mjtCone.mjCONE_ELLIPTIC if cone == "elliptic"
+                        else mujoco.mjtCone.mjCONE_PYRAMIDAL)
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER
 
     # Which geoms belong to the hand: read from a compile of the spec as
@@ -856,7 +873,7 @@ def build_hand_model(mesh, hand, *, friction: float, mass: Optional[float] = Non
                     damping=damping.tolist(), contact_geoms=contact_geoms,
                     excluded_geoms=excluded, sphere_covered_geoms=sphere_geoms, timestep=timestep,
                     solver_iterations=int(iterations), ls_iterations=int(ls_iterations),
-                    condim=condim, cone="pyramidal", solref=solref, solimp=list(SOLIMP),
+                    condim=condim, cone=cone, solref=solref, solimp=list(SOLIMP),
                     hull_vertices=int(len(hull.vertices)), extent=extent,
                     object="convex hull (trimesh)", gravity_in_model=0.0,
                     **_hull_settings(hull))
@@ -1167,7 +1184,7 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
              max_rotation: float = MAX_ROTATION, squeeze_steps: int = SQUEEZE_STEPS,
              disturb_steps: int = DISTURB_STEPS, timestep: float = TIMESTEP,
              iterations: int = SOLVER_ITERATIONS, ls_iterations: int = LS_ITERATIONS,
-             condim: int = 3, position_noise: float = 0.0, seed: int = 0,
+             condim: int = 3, cone: str = CONE, position_noise: float = 0.0, seed: int = 0,
              batch_size: Optional[int] = None,
              progress: Optional[Callable[[int, int], None]] = None) -> ValidationResult:
     """Simulate each grasp under six disturbances in MJX (the module doc's protocol).
@@ -1233,6 +1250,8 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
       squeeze_steps, disturb_steps, timestep: the protocol's time line.
       iterations, ls_iterations: MJX constraint-solver iterations.
       condim: 3 (frictional point contact) or 4 (plus torsional friction).
+      cone: MuJoCo friction cone, ``"elliptic"`` or ``"pyramidal"`` (see
+        :func:`build_model`).
       position_noise: std (m) of Gaussian noise added to the contact points
         (fingertip mode) or to the wrist position (hand mode) before the
         simulation (0: none); drawn from ``seed``. The squeeze forces are
@@ -1279,7 +1298,8 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
         mj_model, settings = build_model(mesh, m, friction=friction, mass=mass,
                                          fingertip_radius=fingertip_radius, squeeze=squeeze,
                                          timestep=timestep, iterations=iterations,
-                                         ls_iterations=ls_iterations, condim=condim)
+                                         ls_iterations=ls_iterations, condim=condim,
+                                         cone=cone)
         sq = _squeeze(points, normals, mask, settings, squeeze_mode, bs)
         state = _initial_state(points, normals, mask, settings, rng, float(position_noise),
                                forces=sq.forces)
@@ -1303,7 +1323,8 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
         mj_model, settings = build_hand_model(mesh, hand, friction=friction, mass=mass,
                                               squeeze=squeeze, timestep=timestep,
                                               iterations=iterations,
-                                              ls_iterations=ls_iterations, condim=condim)
+                                              ls_iterations=ls_iterations, condim=condim,
+                                              cone=cone)
         state, rot_obj, sq = _hand_initial_state(mj_model, hand, settings, qpos, wpos, wquat,
                                                  normals, mask, rng, float(position_noise),
                                                  points=points, squeeze_mode=squeeze_mode,
@@ -1387,7 +1408,7 @@ def protocol_lines(settings: dict) -> list:
     if s.get("squeeze_mode") == "equal":
         how = "equal: every finger along its normal"
     else:
-        how = ("balanced: zero net wrench, forces in MuJoCo's friction pyramid (LP)"
+        how = ("balanced: zero net wrench, forces in MJX's 4-edge friction pyramid (LP)"
                if s.get("lp_cone") == "mujoco" else
                f"balanced: zero net wrench, LP on {s.get('lp_cone')}-edge cones")
     return [
