@@ -120,14 +120,14 @@ def test_cone_edges_are_mjx_contact_frame():
     np.testing.assert_allclose(np.einsum("nkd,nd->nk", k8, n), 1.0, atol=1e-12)
 
 
-def _scipy_squeeze_lp(points, normals, mask, mu, center, ts):
+def _scipy_squeeze_lp(points, normals, mask, mu, center, ts, cone="mujoco"):
     """The same LP, built independently and solved by scipy's HiGHS: optimum
     of -t + penalty * |net wrench|_1 and the least net wrench alone."""
     from scipy.optimize import linprog
 
-    e = np.asarray(validate.cone_edges(normals, mu, "mujoco"))       # (m, 4, 3)
+    e = np.asarray(validate.cone_edges(normals, mu, cone))           # (m, k, 3)
     cols = [np.concatenate([e[i, j], ts * np.cross(points[i] - center, e[i, j])])
-            for i in range(len(points)) if mask[i] for j in range(4)]
+            for i in range(len(points)) if mask[i] for j in range(e.shape[1])]
     W = np.array(cols).T                                               # (6, K)
     K = W.shape[1]
     # variables: lambda (K), t, s+ (6), s- (6); lambda_j >= t / K
@@ -143,7 +143,8 @@ def _scipy_squeeze_lp(points, normals, mask, mu, center, ts):
     return full.fun, least.fun
 
 
-def test_balanced_squeeze_matches_scipy_highs():
+@pytest.mark.parametrize("cone", ["mujoco", 8])
+def test_balanced_squeeze_matches_scipy_highs(cone):
     rng = np.random.default_rng(5)
     n_grasps, m = 8, 4
     p = rng.normal(size=(n_grasps, m, 3))
@@ -153,19 +154,25 @@ def test_balanced_squeeze_matches_scipy_highs():
     mask = np.ones((n_grasps, m), bool)
     mask[:3, 3] = False
     mu, center, ts = 0.6, np.array([0.001, -0.002, 0.0]), 1 / 0.05
-    sq = validate.balanced_squeeze(p, nrm, mu, mask=mask, center=center, torque_scale=ts)
+    sq = validate.balanced_squeeze(p, nrm, mu, mask=mask, center=center, torque_scale=ts,
+                                   cone=cone)
     kinds = set()
     for g in range(n_grasps):
-        want, least = _scipy_squeeze_lp(p[g], nrm[g], mask[g], mu, center, ts)
+        want, least = _scipy_squeeze_lp(p[g], nrm[g], mask[g], mu, center, ts, cone)
         got = -sq.margin[g] + defaults.VALIDATE_LP_PENALTY * sq.residual[g]
         np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
         assert sq.balanced[g] == (least < 1e-9), g
         kinds.add(bool(sq.balanced[g]))
     assert kinds == {True, False}        # both outcomes covered
-    # Forces: in MJX's pyramid, strongest normal component 1, masked zero,
-    # and in equilibrium where balanced.
-    assert _in_mjx_pyramid(sq.forces, nrm, mu)
+    # Forces: in the LP's cone (MJX's pyramid; the Coulomb cone the 8 edges
+    # are inscribed in), strongest normal component 1, masked zero, and in
+    # equilibrium where balanced.
     fn = np.einsum("nmd,nmd->nm", sq.forces, nrm)
+    if cone == "mujoco":
+        assert _in_mjx_pyramid(sq.forces, nrm, mu)
+    else:
+        ft = np.linalg.norm(sq.forces - fn[..., None] * nrm, axis=-1)
+        assert np.all(ft <= mu * fn + 1e-9)
     np.testing.assert_allclose(fn.max(axis=1), 1.0, atol=1e-12)
     assert np.all(sq.forces[~mask] == 0)
     b = sq.balanced
@@ -194,6 +201,26 @@ def test_balanced_squeeze_of_textbook_grasps():
     assert sq.residual[3] > 0.1
     low = validate.balanced_squeeze(p, n, 0.4, mask=m)
     np.testing.assert_array_equal(low.balanced, [True, False, True, False])
+
+
+def test_balanced_squeeze_uses_the_simulated_coulomb_cone(result):
+    """A pinch across x whose chord leaves the normals at tan(a) = 0.42 along
+    the (y + z) diagonal needs friction 0.42: inside the simulated Coulomb
+    cone of mu 0.5, outside MJX's 4-edge pyramid there (0.5 / sqrt(2) =
+    0.354). The simulation's squeeze finds its equilibrium (forces along the
+    chord), as it does for every force-closure grasp of the Coulomb cone."""
+    a = 0.42 * HX / np.sqrt(2)
+    p = np.array([[[HX, a, a], [-HX, -a, -a], [0, 0, 0], [0, 0, 0]]])
+    n = np.array([[[-1.0, 0, 0], [1.0, 0, 0], [0, 0, 1.0], [0, 0, 1.0]]])
+    m = np.array([[1, 1, 0, 0]], bool)
+    s = result.settings
+    assert s["cone"] == "elliptic" and s["lp_cone"] == defaults.VALIDATE_LP_CONE
+    sq = validate.balanced_squeeze(p, n, 0.5, mask=m)
+    assert sq.balanced[0] and sq.margin[0] > 0
+    chord = p[0, 1] - p[0, 0]
+    np.testing.assert_allclose(np.cross(sq.forces[0, 1], chord), 0.0, atol=1e-9)
+    # MJX's pyramid has no equilibrium for it: the LP it would need.
+    assert not validate.balanced_squeeze(p, n, 0.5, mask=m, cone="mujoco").balanced[0]
 
 
 # --- calibration: the simulator set-up --------------------------------------
@@ -257,12 +284,14 @@ def _sticking_response(points, forces, kp, load):
 def test_calibration_friction_is_coulomb_in_every_direction():
     """Friction mu means Coulomb's cone |f_t| <= mu f_n, whatever the
     tangential direction. Two fingers on the +x face and one on -x: under a
-    +z load of 1 m g the fingers' compliant (sticking) response asks finger 1
-    for |f_t| / f_n = 0.45, inside the cone of mu 0.5, but along a direction
-    31 degrees off MuJoCo's contact-frame axis, where its pyramidal cone
-    (|f_t1| + |f_t2| <= mu f_n) only has 0.5 / (cos 31 + sin 31) = 0.36: the
-    pyramid let that finger slide and drop the box (13.6 mm, 62 degrees,
-    CPU MuJoCo), the Coulomb cone holds it (0.8 mm, 2 degrees)."""
+    +z load of 1 m g the fingers' compliant (sticking) response to the
+    balanced squeeze asks finger 1 for |f_t| / f_n = 0.42, inside the cone of
+    mu 0.5, along a direction 30 degrees off MuJoCo's contact-frame axis,
+    where its pyramidal cone (|f_t1| + |f_t2| <= mu f_n) only has
+    0.5 / (cos 30 + sin 30) = 0.37: the pyramid let that finger slide and
+    turn the box by 39 degrees (13.6 mm and 62 degrees with MJX's pyramid in
+    the squeeze LP; CPU MuJoCo), the Coulomb cone holds it (0.6 mm,
+    1.3 degrees)."""
     points = np.array([[0.05, -0.019, -0.009], [0.05, -0.013, 0.019], [-0.05, 0.003, -0.003]])
     normals = np.array([[-1.0, 0, 0], [-1.0, 0, 0], [1.0, 0, 0]])
     r = validate.simulate(_box(), (np.stack([points] * 3), np.stack([normals] * 3)),
@@ -278,7 +307,7 @@ def test_calibration_friction_is_coulomb_in_every_direction():
     t1, t2 = e[:, 0] - normals, e[:, 2] - normals
     coulomb = np.linalg.norm(ft, axis=1) / fn
     pyramid = (np.abs(np.einsum("md,md->m", ft, t1)) + np.abs(np.einsum("md,md->m", ft, t2))) / fn
-    assert np.all(coulomb < 0.47) and pyramid[1] > 0.6
+    assert np.all(coulomb < 0.9 * 0.5) and pyramid[1] > 1.1 * 0.5
     assert np.all(r.success)
     assert np.max(r.displacement[:, 4]) < 0.2 * s["max_displacement"]
     assert np.max(r.rotation[:, 4]) < 0.5 * s["max_rotation"]
@@ -320,7 +349,7 @@ def test_result_shapes_settings_and_protocol(result):
     assert np.all(np.isfinite(result.displacement))
     s = result.settings
     assert s["friction"] == 0.5 and s["num_contacts"] == 3 and s["hull_vertices"] == 8
-    assert s["squeeze_mode"] == "balanced" and s["lp_cone"] == "mujoco"
+    assert s["squeeze_mode"] == "balanced" and s["lp_cone"] == 8
     np.testing.assert_allclose(s["mass"], np.prod(EXTENTS) * validate.DENSITY)
     np.testing.assert_allclose(s["disturbance_force"], s["mass"] * validate.GRAVITY)
     np.testing.assert_allclose(s["squeeze_force"], s["kp"] * s["squeeze_depth"])

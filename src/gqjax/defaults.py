@@ -626,15 +626,20 @@ VALIDATE_CONE = "elliptic"
 VALIDATE_DENSITY = 1000.0
 VALIDATE_PARK_DISTANCE_REL = 10.0
 # Balanced squeeze (gqjax.sim.validate.balanced_squeeze): contact forces are
-# non-negative combinations of cone edges.  By default the edges are MJX's
-# own pyramidal cone, n +- mu t1, n +- mu t2 in the contact frame MJX builds
-# from the normal (mujoco.mjx math.make_frame: t1 = the unit projection of y,
-# or of z when |n_y| >= 0.5; t2 = n x t1), so the commanded forces are inside
-# the simulated friction cone and use all of it.  The alternative (cone=k):
-# k edges inscribed in the circular cone of VALIDATE_LP_CONE_FRACTION * mu;
-# 1/sqrt(2) puts that circle inside MuJoCo's pyramid whatever its frame.
-VALIDATE_LP_CONE = "mujoco"
-VALIDATE_LP_CONE_FRACTION = 0.7071067811865476
+# non-negative combinations of cone edges inside the simulated cone.  With
+# the Coulomb (elliptic) cone of VALIDATE_CONE: k = 8 edges inscribed in the
+# circular cone of VALIDATE_LP_CONE_FRACTION * mu = mu (92 % of mu in the
+# worst direction, the pyramid of the Q1 metric).  MJX's 4-edge pyramid
+# (cone="mujoco": n +- mu t1, n +- mu t2 in the contact frame MJX builds from
+# the normal, mujoco.mjx math.make_frame: t1 = the unit projection of y, or
+# of z when |n_y| >= 0.5; t2 = n x t1) is exactly the simulated cone when the
+# simulation runs pyramidal cones, and is used then; inside the Coulomb cone
+# it reaches only 71 %: on the 96 random box grasps of bench_validate --quick
+# (mu 0.5) it left 4 of the 27 force-closure grasps with no balanced squeeze
+# (they were squeezed by the least net wrench instead), 8 edges none, and it
+# loaded the weakest finger less (median 0.13 F against 0.19 F).
+VALIDATE_LP_CONE = 8
+VALIDATE_LP_CONE_FRACTION = 1.0
 # The LP maximises the least edge weight t (every edge carries at least
 # t / (active edges) of the unit total) and pays VALIDATE_LP_PENALTY per unit
 # of L1 net wrench (torque scaled by 1 / the hull's radius): a grasp with a

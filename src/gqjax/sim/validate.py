@@ -26,10 +26,10 @@ section "Validation protocol"):
    * ``"balanced"`` (default): contact forces ``f_i`` in equilibrium for the
      grasp, ``sum_i f_i = 0`` and ``sum_i p_i x f_i = 0``, from the grasp's
      own wrench set: :func:`balanced_squeeze`, a small LP per grasp (batched,
-     JAX, float64): non-negative weights on the 4 edges ``n +- mu t1``,
-     ``n +- mu t2`` of each contact's friction cone in the contact frame MJX
-     builds from the normal (MJX's pyramid, inscribed in the simulated
-     Coulomb cone), unit
+     JAX, float64): non-negative weights on the 8 edges of a pyramid
+     inscribed in each contact's Coulomb friction cone (with pyramidal cones,
+     ``cone="pyramidal"``: the 4 edges ``n +- mu t1``, ``n +- mu t2`` of
+     MJX's own pyramid in the contact frame it builds), unit
      total normal force, zero net wrench, maximising the least edge weight
      (forces well inside their cones, every finger pressing); scaled so the
      strongest finger presses with ``F = squeeze x m g`` (3 m g). A grasp
@@ -416,7 +416,7 @@ def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
 
     For each grasp, non-negative weights ``lambda_ij`` on the edges
     ``e_ij`` of each contact's friction cone (:func:`cone_edges`; by default
-    MJX's own pyramid, so the forces lie in the simulated cone), with unit
+    8 edges inscribed in the Coulomb cone the simulation uses), with unit
     total (``sum lambda = 1``, i.e. unit total normal force) and zero net
     wrench ``sum_ij [e_ij, s (p_i - c) x e_ij] lambda_ij = 0``, that
     maximise the least weight ``t`` (every edge carries at least ``t / K``
@@ -438,12 +438,14 @@ def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
         force the net torque does not depend on it, only the residual's
         weighting does).
       torque_scale: ``s`` (default 1 / the largest ``|p - c|`` over the batch).
-      cone: ``"mujoco"`` (MJX's 4-edge pyramid in its contact frame) or an
-        int k (k edges inscribed in the circular cone).
+      cone: ``"mujoco"`` (MJX's 4-edge pyramid in its contact frame, the
+        simulated cone with ``cone="pyramidal"``) or an int k (k edges
+        inscribed in the circular cone; default
+        ``defaults.VALIDATE_LP_CONE`` = 8).
       cone_fraction: the LP's friction as a fraction of ``friction``
         (default 1 for ``"mujoco"``; ``defaults.VALIDATE_LP_CONE_FRACTION``
-        = 1/sqrt(2) for k edges, a circle inside MuJoCo's pyramid in any
-        frame).
+        = 1 for k edges, inside the simulated Coulomb cone; 1/sqrt(2) puts
+        them inside MuJoCo's pyramid in any frame).
       blocked: optional (N, m, r, 3), r <= 3: directions each contact force
         may not have (orthonormal rows, or zero rows for none), e.g. the
         directions a hand's finger joints cannot push its tip along
@@ -1013,6 +1015,12 @@ def _hand_initial_state(model, hand, settings, qpos, pos, quat, normals, mask, r
     return dict(qpos=full, ctrl=ctrl, ctrl0=ctrl0), rot, squeeze
 
 
+def _lp_cone(sim_cone):
+    """The squeeze LP's cone for a simulated cone: its own edges when it is
+    MJX's pyramid, else edges inscribed in the Coulomb cone."""
+    return "mujoco" if sim_cone == "pyramidal" else defaults.VALIDATE_LP_CONE
+
+
 def _squeeze(points, normals, mask, settings, mode, batch_size=None,
              blocked=None) -> SqueezeForces:
     """The squeeze of every grasp, unit strongest finger (object frame).
@@ -1026,7 +1034,8 @@ def _squeeze(points, normals, mask, settings, mode, batch_size=None,
     n, m, _ = normals.shape
     if mode == "balanced":
         return balanced_squeeze(points, normals, mu, mask=mask, center=center, torque_scale=ts,
-                                blocked=blocked, batch_size=batch_size)
+                                blocked=blocked, batch_size=batch_size,
+                                cone=_lp_cone(settings["cone"]))
     forces = np.where(mask[..., None], normals, 0.0)
     if blocked is not None:
         forces = forces - np.einsum("nmrd,nmr->nmd", blocked,
@@ -1379,7 +1388,7 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
                     batch_size=bs, squeeze_mode=squeeze_mode,
                     reference="squeeze: initial pose; disturbance: squeezed pose")
     if squeeze_mode == "balanced":
-        settings.update(lp_cone=defaults.VALIDATE_LP_CONE,
+        settings.update(lp_cone=_lp_cone(settings["cone"]),
                         lp_penalty=float(defaults.VALIDATE_LP_PENALTY),
                         balance_tol=float(defaults.VALIDATE_LP_BALANCE_TOL))
     if hand is None:
@@ -1410,7 +1419,8 @@ def protocol_lines(settings: dict) -> list:
     else:
         how = ("balanced: zero net wrench, forces in MJX's 4-edge friction pyramid (LP)"
                if s.get("lp_cone") == "mujoco" else
-               f"balanced: zero net wrench, LP on {s.get('lp_cone')}-edge cones")
+               f"balanced: zero net wrench, forces in {s.get('lp_cone')}-edge pyramids "
+               f"inscribed in the friction cones (LP)")
     return [
         f"squeeze ({how}): strongest finger {float(s['squeeze_force']):.3g} N = "
         f"{float(s['squeeze_ratio']):g} x m g (mass {float(s['mass']):.3g} kg), "
