@@ -617,6 +617,49 @@ def test_hand_cylinder_covered_by_massless_spheres():
     assert np.all(np.asarray(s["lever"]) > 0.02)
 
 
+def _three_finger_sphere_grasp(hand):
+    """The three-finger hand's symmetric grasp of the sphere: every distal
+    joint at 0.8 rad, the proximal ones opened to -0.570 rad, which puts the
+    three fingertip centres on a circle of radius SPHERE_RADIUS + 9 mm (tip
+    radius) around the palm axis, 76.2 mm above the palm; the sphere sits
+    there, touched at its equator 120 degrees apart, normals radial (in the
+    fingers' planes), HandPlanResult-like."""
+    import mujoco
+
+    q = np.array([-0.569968635974227, 0.8] * 3)
+    data = mujoco.MjData(hand.mj_model)
+    data.qpos[:] = q
+    mujoco.mj_kinematics(hand.mj_model, data)
+    tips = np.stack([data.site_xpos[hand.mj_model.site(t).id] for t in hand.tip_names])
+    centre = np.array([0.0, 0.0, tips[0, 2]])
+    radial = (tips - centre) / np.linalg.norm(tips - centre, axis=1, keepdims=True)
+    return SimpleNamespace(qpos=q[None], wrist_pos=-centre[None],
+                           wrist_quat=np.array([[1.0, 0, 0, 0]]), normals=-radial[None],
+                           points=SPHERE_RADIUS * radial[None])
+
+
+def test_hand_three_finger_sphere_grasp_holds():
+    """Calibration of the hand mode: three fingertips pressing a sphere at its
+    equator, 120 degrees apart, radially (the balanced squeeze is F along
+    every normal) hold it. The fingers' distal links weigh grams: without
+    the joint inertia that lets the 2 ms step resolve them their tips
+    chattered on the sphere (joint speeds 13 rad/s after 0.4 s against a
+    fixed sphere, tips up to 2 mm deep, CPU MuJoCo) and the squeeze alone
+    threw it 0.1 m."""
+    from gqjax.hands import three_finger
+
+    hand = three_finger()
+    r = validate.simulate(_sphere(), _three_finger_sphere_grasp(hand), hand=hand, friction=0.5)
+    s = r.settings
+    assert r.balanced[0]
+    np.testing.assert_allclose(np.linalg.norm(r.squeeze_forces[0], axis=1),
+                               s["squeeze_force"], rtol=1e-6)
+    assert r.squeeze_displacement[0] < 0.05 * s["max_displacement"]
+    assert r.success[0] and np.all(r.held[0])
+    assert np.max(r.displacement[0]) < 0.2 * s["max_displacement"]
+    assert np.max(r.rotation[0]) < 0.2 * s["max_rotation"]
+
+
 def test_hand_from_xml_text_needs_a_file():
     from gqjax.hands import builtin_xml, load_hand
 

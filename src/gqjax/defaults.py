@@ -586,6 +586,22 @@ VALIDATE_FINGER_MASS_REL = 0.2
 # Hand mode: how far past its planned contact each fingertip is driven, as a
 # fraction of the hull's largest extent (sets the joint gains).
 VALIDATE_HAND_SQUEEZE_DEPTH_REL = 0.05
+# Hand mode: each planned joint's inertia is raised (MuJoCo armature, a
+# motor's reflected inertia) to at least this fraction of the object's mass
+# at the joint's lever, m L^2, the fingertip mode's finger mass
+# (VALIDATE_FINGER_MASS_REL).  The built-in three-finger hand's distal links
+# weigh a few grams (joint inertia 8e-6 kg m^2): at the 2 ms step their
+# position servos and stiff contacts chattered, so the step did not resolve
+# the hand.  CPU MuJoCo, same model at 2 ms and 0.5 ms: on the 39 planned
+# three-finger box grasps of bench_validate (--hand-seeds 64 --hand-steps
+# 50) no squeeze held at 2 ms against 26 at 0.5 ms (squeeze displacements
+# 15 mm apart, median); a symmetric three-finger grasp of a 4 cm sphere was
+# thrown 35 mm by its squeeze (0.1 m in MJX), and pressed against a fixed
+# sphere the joints still moved at 13 rad/s after 0.4 s, tips up to 2 mm
+# deep.  With the added inertia 2 ms and 0.5 ms agree on all 39 grasps
+# (squeeze displacements 0.06 mm apart, median; 30 squeezes held, 6 grasps
+# held), and so they do for ratios 0.5 and 1.
+VALIDATE_HAND_JOINT_MASS_REL = 0.2
 # MuJoCo contact model: solref time constant in time steps (2 is MuJoCo's
 # stiffest stable choice; damping ratio 1) and solimp; margins and gaps are 0.
 # MuJoCo's default softness (0.02 s, 0.9-0.95) lets a loaded frictional

@@ -19,8 +19,10 @@ section "Validation protocol"):
    0.2 x the object's, on three world-axis slide joints with position
    actuators of stiffness ``kp`` and critical damping. It starts touching
    the surface, at ``p_i - r n_i``. Hand mode: the hand's
-   MJCF at its planned configuration, base fixed (an ideal arm), see
-   :func:`simulate`.
+   MJCF at its planned configuration, base fixed (an ideal arm), every
+   planned joint's inertia raised to at least 0.2 x the object's mass at
+   its lever (armature, so that the 2 ms step resolves light finger links),
+   see :func:`simulate` and :func:`build_hand_model`.
 3. **Squeeze** (``squeeze_mode``):
 
    * ``"balanced"`` (default): contact forces ``f_i`` in equilibrium for the
@@ -726,7 +728,11 @@ def build_hand_model(mesh, hand, *, friction: float, mass: Optional[float] = Non
       ``kp_j = squeeze * m g * L_j^2 / depth`` and critical joint damping
       ``2 sqrt(kp_j M_jj)`` (``M_jj``: joint inertia at ``qpos0``), where
       ``L_j`` is the joint's lever (largest fingertip speed per unit joint
-      speed at ``qpos0``) and ``depth = HAND_SQUEEZE_DEPTH_REL * extent``.
+      speed at ``qpos0``) and ``depth = HAND_SQUEEZE_DEPTH_REL * extent``;
+      a joint whose inertia at ``qpos0`` is below ``rho m L_j^2`` (``rho =
+      defaults.VALIDATE_HAND_JOINT_MASS_REL``, 0.2, the fingertip mode's
+      finger mass ratio; ``m`` the object's mass) gets the difference as
+      armature (a motor's reflected inertia; the damping includes it).
 
     Args:
       mesh: ``trimesh.Trimesh`` or path; its convex hull is the object.
@@ -735,9 +741,9 @@ def build_hand_model(mesh, hand, *, friction: float, mass: Optional[float] = Non
         as :func:`build_model`.
 
     Returns:
-      ``(mujoco.MjModel, settings dict)``; settings hold ``kp`` and
-      ``damping`` (J,) per planned joint, ``lever`` (J,) and the geoms
-      excluded from contact.
+      ``(mujoco.MjModel, settings dict)``; settings hold ``kp``,
+      ``damping`` and ``armature`` (added) (J,) per planned joint, ``lever``
+      (J,) and the geoms excluded from contact.
 
     Raises:
       ValueError: bad settings, a hand without a usable MJCF source.
@@ -857,6 +863,19 @@ def build_hand_model(mesh, hand, *, friction: float, mass: Optional[float] = Non
     fallback = float(np.max(lever)) if np.any(moving) else 1.0
     lever = np.where(moving, lever, fallback)
     kp = force * lever ** 2 / depth
+    # Finger links of a few grams chattered on the object at the protocol's
+    # 2 ms step (defaults.VALIDATE_HAND_JOINT_MASS_REL): every planned joint
+    # gets at least the inertia of the fingertip mode's finger mass at its
+    # lever, as a motor's reflected inertia (armature) would give it.
+    mujoco.mj_setConst(model, data)
+    inertia = np.asarray(model.dof_M0[dofs], np.float64)
+    armature = np.maximum(0.0, defaults.VALIDATE_HAND_JOINT_MASS_REL * mass * lever ** 2
+                          - inertia)
+    for j, a in zip(names, armature):
+        spec.joint(j).armature = float(spec.joint(j).armature) + float(a)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    data.qpos[:len(hand.qpos0)] = hand.qpos0
     mujoco.mj_setConst(model, data)
     damping = 2.0 * np.sqrt(kp * np.asarray(model.dof_M0[dofs], np.float64))
     for a, j, k, c in zip(spec.actuators, names, kp, damping):
@@ -872,7 +891,9 @@ def build_hand_model(mesh, hand, *, friction: float, mass: Optional[float] = Non
     settings = dict(mode="hand", hand=getattr(hand, "name", "hand"), friction=mu, mass=mass,
                     weight=weight, squeeze_ratio=squeeze, squeeze_force=force,
                     squeeze_depth=depth, joints=names, lever=lever.tolist(), kp=kp.tolist(),
-                    damping=damping.tolist(), contact_geoms=contact_geoms,
+                    damping=damping.tolist(), armature=armature.tolist(),
+                    joint_mass_ratio=float(defaults.VALIDATE_HAND_JOINT_MASS_REL),
+                    contact_geoms=contact_geoms,
                     excluded_geoms=excluded, sphere_covered_geoms=sphere_geoms, timestep=timestep,
                     solver_iterations=int(iterations), ls_iterations=int(ls_iterations),
                     condim=condim, cone=cone, solref=solref, solimp=list(SOLIMP),
@@ -1410,7 +1431,8 @@ def protocol_lines(settings: dict) -> list:
     dt_ms = 1e3 * float(s["timestep"])
     if s.get("mode") == "hand":
         fingers = (f"hand {s.get('hand', '?')} (base fixed), joint set-points closed by "
-                   f"tau = sum_i J_i^T f_i")
+                   f"tau = sum_i J_i^T f_i, joint inertia >= "
+                   f"{float(s.get('joint_mass_ratio', 0.0)):g} x m L^2 (armature)")
     else:
         fingers = (f"fingertip spheres r {1e3 * float(s['fingertip_radius']):.3g} mm, "
                    f"set-points f_i / kp past the surface (kp {float(s['kp']):.3g} N/m)")
