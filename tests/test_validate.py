@@ -660,6 +660,71 @@ def test_hand_three_finger_sphere_grasp_holds():
     assert np.max(r.rotation[0]) < 0.2 * s["max_rotation"]
 
 
+def _three_finger_box_grasp():
+    """Seed 4 of the valid three-finger box grasps of bench_validate (plan_hand,
+    64 seeds x 50 steps, key 0): fingers 0 and 2 on the -z and +z faces,
+    finger 1 on +x."""
+    return SimpleNamespace(
+        qpos=np.array([[-0.3836844861507416, 0.4388754367828369, -0.29101014137268066,
+                        0.35162460803985596, -0.3456883132457733, 0.42131033539772034]]),
+        wrist_pos=np.array([[0.029323164373636246, -0.08309589326381683, -0.00269370642490685]]),
+        wrist_quat=np.array([[-0.39306679368019104, 0.29014530777931213, 0.6310694217681885,
+                              0.6025493144989014]]),
+        points=np.array([[[-0.007036812137812376, -0.007740661967545748, 0.029999999329447746],
+                          [0.05000000074505806, 0.00491995457559824, 0.001829582150094211],
+                          [-0.003322422504425049, -0.003755161538720131, -0.030000001192092896]]]),
+        normals=np.array([[[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]]))
+
+
+def _finger_plane_angles(model, hand, settings, state, rot):
+    """Angle (degrees) between each contact normal and the plane its finger's
+    two hinges move the fingertip in, at the planned configuration."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    data.qpos[:] = state["qpos"][0]
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    dofs = [model.jnt_dofadr[model.joint(j).id] for j in settings["joints"]]
+    jacp = np.zeros((3, model.nv))
+    out = []
+    for i, tip in enumerate(hand.tip_names):
+        mujoco.mj_jacSite(model, data, jacp, None, model.site(tip).id)
+        axis = np.linalg.svd(jacp[:, dofs])[0][:, 2]          # normal of the finger's plane
+        n = rot[0] @ _three_finger_box_grasp().normals[0, i]
+        out.append(np.degrees(np.arcsin(abs(axis @ n))))
+    return np.array(out)
+
+
+def test_hand_squeeze_uses_the_whole_friction_cones():
+    """A two-hinge finger pushes its tip only in its plane, but its links
+    (the base fixed) carry any force out of that plane. In this planned grasp
+    fingers 0 and 2 meet their faces 32 and 28 degrees out of their planes,
+    beyond atan(0.5) = 26.6: no in-plane force lies in those friction cones,
+    so a squeeze kept to the joints' directions had no equilibrium (and was
+    applied outside the cones), yet the grasp holds through the squeeze and
+    all six loads. The squeeze LP works on the whole cones; tau = sum J_i^T
+    f_i pushes the in-plane part and the links supply the rest."""
+    from gqjax.hands import three_finger
+
+    hand = three_finger()
+    g = _three_finger_box_grasp()
+    model, settings = validate.build_hand_model(_box(), hand, friction=0.5)
+    q, pos, quat, normals, mask = validate._as_hand_grasps(g, hand, None)
+    state, rot, squeeze = validate._hand_initial_state(model, hand, settings, q, pos, quat,
+                                                       normals, mask, np.random.default_rng(0),
+                                                       0.0, points=g.points)
+    angles = _finger_plane_angles(model, hand, settings, state, rot)
+    assert angles[0] > 30 and angles[2] > 27 and angles[1] < 5
+    assert squeeze.balanced[0]
+    f = squeeze.forces[0]
+    fn = np.einsum("md,md->m", f, normals[0])
+    assert np.all(np.linalg.norm(f - fn[:, None] * normals[0], axis=1) <= 0.5 * fn + 1e-9)
+    r = validate.simulate(_box(), g, hand=hand, friction=0.5)
+    assert r.balanced[0] and r.success[0] and np.all(r.held[0])
+    assert r.squeeze_displacement[0] < 0.2 * r.settings["max_displacement"]
+
+
 def test_hand_from_xml_text_needs_a_file():
     from gqjax.hands import builtin_xml, load_hand
 
@@ -687,10 +752,11 @@ def test_hand_mode_same_protocol_and_squeeze(hand_result, result):
 
 
 def test_hand_torques_from_balanced_forces(jaw):
-    """tau = F sum_i J_i^T R_o f_i, with forces the joints can push: the jaw's
-    slides push along the hand's y only, so a pinch whose line between the
-    contacts is tilted from y has no balanced squeeze for the jaw (free
-    fingertips balance it along that line), and what is applied is along y."""
+    """tau = F sum_i J_i^T R_o f_i: the jaw's slides push along the hand's y
+    only and the fingers carry the rest against the fixed base, so a pinch
+    whose line between the contacts is tilted from y (tan 0.67, mu 0.8) is
+    squeezed along that line, as free fingertips would squeeze it, and the
+    slides are driven by the forces' y parts."""
     model, settings = validate.build_hand_model(_box(), jaw, friction=0.8)
     g = _jaw_grasps()
     q, pos, quat, normals, mask = validate._as_hand_grasps(g, jaw, None)
@@ -701,10 +767,12 @@ def test_hand_torques_from_balanced_forces(jaw):
                                                        np.random.default_rng(0), 0.0,
                                                        points=tilted)
     free = validate.balanced_squeeze(tilted, normals, 0.8)
-    assert np.all(free.balanced) and not np.any(squeeze.balanced)
-    assert np.all(squeeze.residual > 0.1)
+    assert np.all(free.balanced) and np.all(squeeze.balanced)
+    np.testing.assert_allclose(squeeze.forces, free.forces, atol=1e-6)
+    chord = tilted[:, 1] - tilted[:, 0]
+    np.testing.assert_allclose(np.cross(squeeze.forces[:, 1], chord), 0.0, atol=1e-9)
     fw = np.einsum("nij,nmj->nmi", rot, squeeze.forces)         # world = hand frame
-    np.testing.assert_allclose(fw[..., [0, 2]], 0.0, atol=1e-9)
+    assert np.all(np.abs(fw[..., 2]) > 0.5)                     # carried by the fingers
     kp = np.asarray(settings["kp"])
     want = q + settings["squeeze_force"] * np.stack([-fw[:, 0, 1], fw[:, 1, 1]], axis=1) / kp
     np.testing.assert_allclose(state["ctrl"], want, atol=1e-9)

@@ -689,10 +689,10 @@ VALIDATE_BATCH_CPU = 32
 # run (18 runs x 250 steps) went from 0.2 s to 0.45 s; larger chunks run
 # long enough for the optimised program to pay back.
 VALIDATE_CPU_FAST_COMPILE_MAX = 16
-# Hand mode: singular values of a fingertip's position Jacobian (over the
-# planned joints) below this fraction of its largest span no direction the
-# joints can push the tip along; the balanced squeeze keeps the tip's force
-# out of the rest (null(J^T)).
+# Relative singular-value floor of a fingertip Jacobian's rank.  Unused since
+# the hand mode stopped keeping the squeeze out of null(J^T) (the links carry
+# forces there, gqjax.sim.validate._hand_initial_state); kept for code that
+# imports it.
 VALIDATE_JACOBIAN_RANK_RTOL = 1e-6
 
 

@@ -49,7 +49,8 @@ section "Validation protocol"):
    ``kp = F / depth``, depth = half the radius. Hand mode: the joint
    set-points are the planned ones plus ``tau / kp_j`` with
    ``tau = sum_i J_i^T f_i`` (``J_i`` the fingertip Jacobians at the plan),
-   the torques that press the tips with the same balanced forces. In both
+   the torques that press the tips with the same balanced forces (what the
+   joints cannot push, the fixed-base fingers' links carry). In both
    modes the set-points move linearly from the start (fingertips touching
    the surface; the planned joints) to these over the first 50 steps
    (0.1 s), a quasi-static close with no impact, and stay there.
@@ -449,11 +450,12 @@ def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
         = 1 for k edges, inside the simulated Coulomb cone; 1/sqrt(2) puts
         them inside MuJoCo's pyramid in any frame).
       blocked: optional (N, m, r, 3), r <= 3: directions each contact force
-        may not have (orthonormal rows, or zero rows for none), e.g. the
-        directions a hand's finger joints cannot push its tip along
-        (``null(J_i^T)``); the forces are kept out of them (exactly when
-        possible, else at the LP's penalty) and any remainder is removed
-        before the residual is measured.
+        may not have (orthonormal rows, or zero rows for none), e.g. those of
+        a finger whose links could not carry a reaction there; the forces are
+        kept out of them (exactly when possible, else at the LP's penalty)
+        and any remainder is removed before the residual is measured.
+        (:func:`simulate`'s hand mode blocks nothing: a fixed-base finger's
+        links carry what its joints cannot push.)
       batch_size: grasps per compiled call (default all).
 
     Returns:
@@ -955,15 +957,15 @@ def _hand_initial_state(model, hand, settings, qpos, pos, quat, normals, mask, r
 
     The squeeze forces ``f_i`` (object frame, :func:`_squeeze`) come from the
     contacts ``points`` (default: the fingertip sites at the plan, in the
-    object frame) and ``normals``, kept out of the directions finger ``i``'s
-    joints cannot push its tip along (``null(J_i^T)``: a two-joint finger
-    pushes in its plane only, a slide along its axis only), so that
-    ``J_i^T f_i`` loses nothing. Each planned joint's set-point is its
-    planned value plus ``tau_j / kp_j`` with ``tau = F sum_i J_i^T R_o f_i``
-    (``J_i``: fingertip ``i``'s position Jacobian at the planned
-    configuration, ``F`` the squeeze force): the joint torques that press
-    every tip on the object with its squeeze force. Position noise moves the
-    object only; the set-points are those of the plan.
+    object frame) and ``normals``, anywhere in the friction cones. Each
+    planned joint's set-point is its planned value plus ``tau_j / kp_j``
+    with ``tau = F sum_i J_i^T R_o f_i`` (``J_i``: fingertip ``i``'s
+    position Jacobian at the planned configuration, ``F`` the squeeze
+    force): the joints push the part of ``f_i`` they can push (a two-hinge
+    finger its plane, a slide its axis); the rest, ``null(J_i^T)``, the
+    finger's links carry against the fixed base, as they would any reaction.
+    Position noise moves the object only; the set-points are those of the
+    plan.
 
     Returns:
       ``(state, R_o, squeeze)``: ``state`` a dict of ``qpos`` (N, nq) and
@@ -1014,19 +1016,13 @@ def _hand_initial_state(model, hand, settings, qpos, pos, quat, normals, mask, r
         shift = rng.normal(scale=position_noise, size=(n, 3))
         full[:, obj_qadr:obj_qadr + 3] -= np.einsum("nij,nj->ni", rot, shift)
     contacts = tips_obj if points is None else points
-    # The directions each fingertip's joints cannot push it along,
-    # null(J_i^T), in the object frame: the squeeze keeps out of them, so
-    # tau = sum_i J_i^T f_i applies the forces f_i themselves.
-    blocked = np.zeros((n, m, 3, 3))
-    for s in range(n):
-        for i in range(m):
-            u, sv, _ = np.linalg.svd(jac[s, i])
-            rank = int(np.sum(sv > defaults.VALIDATE_JACOBIAN_RANK_RTOL * max(sv.max(initial=0.0),
-                                                                           1e-300)))
-            null = u[:, rank:].T                                 # (3 - rank, 3), world
-            blocked[s, i, :len(null)] = null @ rot[s]
-    squeeze = _squeeze(contacts, normals, mask, settings, squeeze_mode, batch_size,
-                       blocked=blocked)
+    # No force direction is blocked: what the joints cannot push (out of a
+    # planar finger's plane) its links carry, the base being fixed. Keeping
+    # the squeeze to the joints' directions left it no equilibrium on 39 of
+    # 39 planned three-finger box grasps (33 have a contact normal more than
+    # atan(mu) out of its finger's plane) and commanded in-plane forces up
+    # to 3.9 mu f_n tangential, while such grasps hold in the simulation.
+    squeeze = _squeeze(contacts, normals, mask, settings, squeeze_mode, batch_size)
     f_world = np.einsum("nij,nmj->nmi", rot, squeeze.forces)
     tau = np.einsum("nmd,nmdj->nj", np.where(mask[..., None], f_world, 0.0), jac)
     ctrl0 = np.zeros((n, model.nu))
@@ -1246,7 +1242,8 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
       contact (listed in ``settings["excluded_geoms"]``); the hand's
       friction is the ``friction`` given, not the MJCF's; a finger with
       fewer joints than 3 presses with the part of ``f_i`` its joints can
-      push (``J_i^T f_i``); only the built-in hands are tested in
+      push (``J_i^T f_i``) and its links carry the rest; only the built-in
+      hands are tested in
       simulation (the Shadow Hand builds and loads into MJX, untested beyond
       that).
 
