@@ -725,6 +725,46 @@ def test_hand_squeeze_uses_the_whole_friction_cones():
     assert r.squeeze_displacement[0] < 0.2 * r.settings["max_displacement"]
 
 
+def test_hand_torques_act_at_the_contact_points():
+    """The squeeze force f_i acts where the fingertip touches the object, not
+    at the tip's centre (its site): tau = F sum_i J_i(p_i)^T f_i with J_i the
+    Jacobian of the contact point p_i on the tip's body. For a sphere tip the
+    normal part has the same torque either way; friction, r = 9 mm off the
+    centre, does not (the distal torques of the hand set's squeezes were off
+    by 5 % median, up to 36 %)."""
+    import mujoco
+
+    from gqjax.hands import three_finger
+
+    hand = three_finger()
+    g = _three_finger_box_grasp()
+    model, settings = validate.build_hand_model(_box(), hand, friction=0.5)
+    q, pos, quat, normals, mask = validate._as_hand_grasps(g, hand, None)
+    state, rot, squeeze = validate._hand_initial_state(model, hand, settings, q, pos, quat,
+                                                       normals, mask, np.random.default_rng(0),
+                                                       0.0, points=g.points)
+    data = mujoco.MjData(model)
+    data.qpos[:] = state["qpos"][0]
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    obj = model.body(validate.HAND_OBJECT).id
+    dofs = [model.jnt_dofadr[model.joint(j).id] for j in settings["joints"]]
+    jacp = np.zeros((3, model.nv))
+    tau = np.zeros(len(dofs))
+    ft = []
+    for i, tip in enumerate(hand.tip_names):
+        point = data.xpos[obj] + data.xmat[obj].reshape(3, 3) @ g.points[0, i]
+        mujoco.mj_jac(model, data, jacp, None, point, model.site_bodyid[model.site(tip).id])
+        f = rot[0] @ squeeze.forces[0, i]
+        tau += jacp[:, dofs].T @ f
+        n = rot[0] @ normals[0, i]
+        ft.append(np.linalg.norm(f - (f @ n) * n))
+    assert max(ft) > 0.1                        # friction in the squeeze: the point matters
+    np.testing.assert_allclose(state["ctrl"][0] - q[0],
+                               settings["squeeze_force"] * tau / np.asarray(settings["kp"]),
+                               rtol=1e-9, atol=1e-12)
+
+
 def test_hand_from_xml_text_needs_a_file():
     from gqjax.hands import builtin_xml, load_hand
 

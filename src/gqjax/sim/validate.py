@@ -48,9 +48,10 @@ section "Validation protocol"):
    position (``p_i - r n_i``), so at contact its spring pushes with ``f_i``;
    ``kp = F / depth``, depth = half the radius. Hand mode: the joint
    set-points are the planned ones plus ``tau / kp_j`` with
-   ``tau = sum_i J_i^T f_i`` (``J_i`` the fingertip Jacobians at the plan),
-   the torques that press the tips with the same balanced forces (what the
-   joints cannot push, the fixed-base fingers' links carry). In both
+   ``tau = sum_i J_i^T f_i`` (``J_i`` the Jacobians of the contact points
+   on the fingertips at the plan), the torques that press the tips with the
+   same balanced forces (what the joints cannot push, the fixed-base
+   fingers' links carry). In both
    modes the set-points move linearly from the start (fingertips touching
    the surface; the planned joints) to these over the first 50 steps
    (0.1 s), a quasi-static close with no impact, and stay there.
@@ -959,8 +960,9 @@ def _hand_initial_state(model, hand, settings, qpos, pos, quat, normals, mask, r
     contacts ``points`` (default: the fingertip sites at the plan, in the
     object frame) and ``normals``, anywhere in the friction cones. Each
     planned joint's set-point is its planned value plus ``tau_j / kp_j``
-    with ``tau = F sum_i J_i^T R_o f_i`` (``J_i``: fingertip ``i``'s
-    position Jacobian at the planned configuration, ``F`` the squeeze
+    with ``tau = F sum_i J_i^T R_o f_i`` (``J_i``: the position Jacobian of
+    contact ``i``'s point on its fingertip's body at the planned
+    configuration, the site when no points are given; ``F`` the squeeze
     force): the joints push the part of ``f_i`` they can push (a two-hinge
     finger its plane, a slide its axis); the rest, ``null(J_i^T)``, the
     finger's links carry against the fixed base, as they would any reaction.
@@ -1007,7 +1009,13 @@ def _hand_initial_state(model, hand, settings, qpos, pos, quat, normals, mask, r
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)
         for i, sid in enumerate(tips):
-            mujoco.mj_jacSite(model, data, jacp, None, sid)
+            # The force acts where the tip touches, not at its site: friction
+            # a tip radius off the site turns the distal joint too.
+            if points is None:
+                mujoco.mj_jacSite(model, data, jacp, None, sid)
+            else:
+                mujoco.mj_jac(model, data, jacp, None, Ro @ points[s, i] + po,
+                              int(model.site_bodyid[sid]))
             jac[s, i] = jacp[:, dofs]
             tips_obj[s, i] = (data.site_xpos[sid] - po) @ Ro
         full[s] = q
@@ -1229,7 +1237,8 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
       six disturbances act along the object frame's axes; every planned
       joint is held by a position actuator whose set-point is the planned
       value plus ``tau_j / kp_j`` with ``tau = F sum_i J_i^T f_i``
-      (fingertip Jacobians ``J_i`` at the plan, ``f_i`` the same squeeze
+      (``J_i`` the Jacobian of contact point ``i`` on its fingertip's body at
+      the plan, ``f_i`` the same squeeze
       forces as the fingertip mode's, from the grasp's contacts: ``.points``
       when the grasps have them, else the fingertip sites), so each finger
       presses on the object with its share of the squeeze and a tip that
