@@ -34,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
-from bench_min_norm_agreement import MESHES, NEAR, wrench_sets  # noqa: E402
+from bench_min_norm_agreement import NEAR, mesh_wrench_sets  # noqa: E402
 
 OUT = common.RESULTS / "engine_agreement.json"
 
@@ -134,14 +134,7 @@ def main():
     ap.add_argument("--label", default="after")
     ap.add_argument("--grasps", type=int, default=256, help="per mesh and contact count")
     a = ap.parse_args()
-    import jax
-    import trimesh
-
-    jax.config.update("jax_enable_x64", True)
-    meshes = {p.stem: trimesh.load(p, force="mesh") for p in sorted(MESHES.glob("*.stl"))}
-    if not meshes:
-        raise SystemExit(f"no meshes in {MESHES}")
-    sets = {name: wrench_sets(mesh, a.grasps) for name, mesh in meshes.items()}
+    sets = mesh_wrench_sets(a.grasps)
     agreement = common.RESULTS / "min_norm_agreement.json"
     truth = []
     if agreement.exists() and a.grasps == 256:

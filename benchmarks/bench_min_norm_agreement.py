@@ -178,12 +178,9 @@ def score_before(before_rows, truth):
                     max_abs_over_scale=float(max(v, default=0.0))) for k, v in err.items()}
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--label", default="after")
-    ap.add_argument("--grasps", type=int, default=256, help="per mesh and contact count")
-    ap.add_argument("--no-truth", action="store_true", help="skip the mpmath certificates")
-    a = ap.parse_args()
+def mesh_wrench_sets(grasps: int) -> dict:
+    """Mesh name -> the float32-rounded wrench sets of :func:`wrench_sets`,
+    in float64 (the shared meshes; exits when they are absent)."""
     import jax
     import trimesh
 
@@ -191,7 +188,16 @@ def main():
     meshes = {p.stem: trimesh.load(p, force="mesh") for p in sorted(MESHES.glob("*.stl"))}
     if not meshes:
         raise SystemExit(f"no meshes in {MESHES}")
-    sets = {name: wrench_sets(mesh, a.grasps) for name, mesh in meshes.items()}
+    return {name: wrench_sets(mesh, grasps) for name, mesh in meshes.items()}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--label", default="after")
+    ap.add_argument("--grasps", type=int, default=256, help="per mesh and contact count")
+    ap.add_argument("--no-truth", action="store_true", help="skip the mpmath certificates")
+    a = ap.parse_args()
+    sets = mesh_wrench_sets(a.grasps)
     rows, summary = agreement(sets)
     print(a.label, {k: v for k, v in summary.items() if k != "disagreeing_rows"}, flush=True)
     sec = dict(environment=common.environment(), parameters=vars(a), agreement=summary,

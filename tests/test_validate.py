@@ -696,15 +696,9 @@ def _finger_plane_angles(model, hand, settings, state, rot):
     return np.array(out)
 
 
-def test_hand_squeeze_uses_the_whole_friction_cones():
-    """A two-hinge finger pushes its tip only in its plane, but its links
-    (the base fixed) carry any force out of that plane. In this planned grasp
-    fingers 0 and 2 meet their faces 32 and 28 degrees out of their planes,
-    beyond atan(0.5) = 26.6: no in-plane force lies in those friction cones,
-    so a squeeze kept to the joints' directions had no equilibrium (and was
-    applied outside the cones), yet the grasp holds through the squeeze and
-    all six loads. The squeeze LP works on the whole cones; tau = sum J_i^T
-    f_i pushes the in-plane part and the links supply the rest."""
+def _planned_box_squeeze():
+    """The planned three-finger box grasp's hand model and initial squeezed
+    state: ``(hand, grasp, model, settings, q, normals, state, rot, squeeze)``."""
     from gqjax.hands import three_finger
 
     hand = three_finger()
@@ -714,6 +708,19 @@ def test_hand_squeeze_uses_the_whole_friction_cones():
     state, rot, squeeze = validate._hand_initial_state(model, hand, settings, q, pos, quat,
                                                        normals, mask, np.random.default_rng(0),
                                                        0.0, points=g.points)
+    return hand, g, model, settings, q, normals, state, rot, squeeze
+
+
+def test_hand_squeeze_uses_the_whole_friction_cones():
+    """A two-hinge finger pushes its tip only in its plane, but its links
+    (the base fixed) carry any force out of that plane. In this planned grasp
+    fingers 0 and 2 meet their faces 32 and 28 degrees out of their planes,
+    beyond atan(0.5) = 26.6: no in-plane force lies in those friction cones,
+    so a squeeze kept to the joints' directions had no equilibrium (and was
+    applied outside the cones), yet the grasp holds through the squeeze and
+    all six loads. The squeeze LP works on the whole cones; tau = sum J_i^T
+    f_i pushes the in-plane part and the links supply the rest."""
+    hand, g, model, settings, q, normals, state, rot, squeeze = _planned_box_squeeze()
     angles = _finger_plane_angles(model, hand, settings, state, rot)
     assert angles[0] > 30 and angles[2] > 27 and angles[1] < 5
     assert squeeze.balanced[0]
@@ -734,15 +741,7 @@ def test_hand_torques_act_at_the_contact_points():
     by 5 % median, up to 36 %)."""
     import mujoco
 
-    from gqjax.hands import three_finger
-
-    hand = three_finger()
-    g = _three_finger_box_grasp()
-    model, settings = validate.build_hand_model(_box(), hand, friction=0.5)
-    q, pos, quat, normals, mask = validate._as_hand_grasps(g, hand, None)
-    state, rot, squeeze = validate._hand_initial_state(model, hand, settings, q, pos, quat,
-                                                       normals, mask, np.random.default_rng(0),
-                                                       0.0, points=g.points)
+    hand, g, model, settings, q, normals, state, rot, squeeze = _planned_box_squeeze()
     data = mujoco.MjData(model)
     data.qpos[:] = state["qpos"][0]
     mujoco.mj_kinematics(model, data)
