@@ -1,10 +1,5 @@
-"""Peer presets against our own implementations of the peers' published algorithms.
-
-``dexnet_reference`` and ``graspit_reference`` below are written from the
-peers' published descriptions (issue 21): numpy for the frames and wrenches,
-scipy's Qhull for the hulls, scipy's NNLS for Dex-Net's QPs.  They share no
-code with :mod:`gqjax.metrics.peers` (which uses gqjax's engine for the hull and its
-own Wolfe solver for the QPs).
+"""Peer presets against our own implementations of the peers' published
+algorithms (tests/peer_references.py).
 
 Every engine solve runs in batches of 16 grasps with 4 contact slots
 (3-contact grasps mask one), so the module compiles two point-set programs:
@@ -17,8 +12,6 @@ import zlib
 
 import numpy as np
 import pytest
-import scipy.optimize
-import scipy.spatial
 import trimesh
 
 import gqjax
@@ -26,112 +19,14 @@ from gqjax import defaults
 from gqjax.metrics import peers
 
 from helpers import box_grasps, mesh_grasps, rel_err, sphere_grasps
+from peer_references import (dexnet_grasp_matrix, dexnet_reference, graspit_reference,
+                             graspit_wrenches)
 
 BATCH = 16
 RTOL = 1e-6          # the issue's contract: 1e-6 relative ...
 FLOOR = 1e-6         # ... against max(|ref|, 1e-6 S)
 SPHERE_R = 0.05
 BOX = (0.1, 0.06, 0.04)
-
-
-# --- our implementation of Dex-Net's ferrari_canny_L1 ---------------------------------
-
-def dexnet_tangents(n):
-    """Dex-Net's contact frame for a unit inward normal: SVD basis, then the
-    tangent among 1000 sampled angles with the largest x component."""
-    u = np.linalg.svd(n.reshape(3, 1))[0]
-    x, y = u[:, 1], u[:, 2]
-    if np.dot(np.cross(x, y), n) < 0:
-        y = -y
-    best, best_theta, theta = 0.0, 0.0, 0.0
-    step = 2 * np.pi / 1000
-    for _ in range(1000):
-        v = np.cos(theta) * x + np.sin(theta) * y
-        if v[0] > best:
-            best, best_theta = v[0], theta
-        theta += step
-    t1 = np.cos(best_theta) * x + np.sin(best_theta) * y
-    return t1, np.cross(n, t1)
-
-
-def dexnet_grasp_matrix(points, normals, mu, k, scaling, center, soft, finger_radius=0.005):
-    cols, torsion = [], []
-    for p, nrm in zip(points, normals):
-        n = nrm / np.linalg.norm(nrm)
-        t1, t2 = dexnet_tangents(n)
-        for j in range(k):
-            a = 2 * np.pi * j / k
-            f = n + mu * (np.cos(a) * t1 + np.sin(a) * t2)
-            cols.append(np.r_[f, scaling * np.cross(p - center, f)])
-        torsion.append(np.pi * finger_radius ** 2 * mu * scaling * n)
-    G = np.array(cols)
-    if soft:
-        T = np.array(torsion)
-        G = np.concatenate([G, np.c_[np.zeros_like(T), T], np.c_[np.zeros_like(T), -T]])
-    return G
-
-
-def qp_min_norm(P, reg=1e-10):
-    """min over convex v of sqrt(|P^T v|^2 + reg |v|^2), by NNLS.
-
-    With y >= 0 minimising |A^T y|^2 + (1.y - 1)^2 for A = [P, sqrt(reg) I],
-    v = y / sum(y) is the QP's solution (Lawson-Hanson's active set, exact).
-    """
-    n = len(P)
-    A = np.concatenate([P, np.sqrt(reg) * np.eye(n)], axis=1)
-    M = np.concatenate([A.T, np.ones((1, n))])
-    b = np.zeros(M.shape[0])
-    b[-1] = 1.0
-    y, _ = scipy.optimize.nnls(M, b, maxiter=50 * n)
-    v = y / y.sum()
-    return float(np.sqrt(np.sum((A.T @ v) ** 2))), v
-
-
-def dexnet_reference(G):
-    """Dex-Net's ferrari_canny_L1 of a grasp matrix's columns G (n, 6)."""
-    try:
-        hull = scipy.spatial.ConvexHull(G)
-    except scipy.spatial.QhullError:
-        return 0.0
-    norm, v = qp_min_norm(G)
-    if norm > 1e-3 or np.sum(v > 1e-4) <= 6 - 1:
-        return 0.0
-    # min over facets of the facet QP; a facet's QP is at least its
-    # hyperplane's distance, so facets are visited nearest plane first.
-    plane = np.abs(hull.equations[:, -1])
-    best = np.inf
-    for f in np.argsort(plane):
-        if plane[f] >= best:
-            break
-        best = min(best, qp_min_norm(G[hull.simplices[f]])[0])
-    return best
-
-
-# --- our implementation of GraspIt!'s epsilon -------------------------------------------
-
-def graspit_wrenches(points, normals, mu, k, center, max_radius):
-    out = []
-    for p, nrm in zip(points, normals):
-        n = nrm / np.linalg.norm(nrm)
-        tx = np.cross(n, [1.0, 0, 0])
-        if np.linalg.norm(tx) < 1e-12:
-            tx = np.cross(n, [0, 0, 1.0])
-        tx /= np.linalg.norm(tx)
-        ty = np.cross(n, tx)
-        for i in range(k):
-            a = 2 * np.pi * i / k
-            f = n + mu * (np.cos(a) * tx + np.sin(a) * ty)
-            out.append(np.r_[f, np.cross(p - center, f) / max_radius])
-    return np.array(out)
-
-
-def graspit_reference(W):
-    """GraspIt!'s epsilon: Qhull with joggle; min facet distance, or -1.0 outside."""
-    hull = scipy.spatial.ConvexHull(W, qhull_options="QJ Pp")
-    offsets = hull.equations[:, -1]          # n.x + offset <= 0 inside
-    if np.any(offsets > 0):
-        return -1.0
-    return float(np.min(-offsets))
 
 
 # --- grasps and scoring -----------------------------------------------------------------
@@ -196,22 +91,19 @@ def _check(name, kind, seed, report):
     # Dex-Net's soft-finger columns +-c n put the origin on the hull's
     # boundary whenever the hard-finger part is not in force closure.  There
     # its number is the regulariser's sqrt(1e-10 |v|^2) over the simplex of
-    # Qhull's triangulation that holds the origin, and which simplex that is
-    # flips with the last bits of the input (the torsion pairs are exactly
-    # symmetric): two implementations of the same algorithm agree only to
-    # that artefact, sqrt(1e-10) = 1e-5 absolute.
+    # Qhull's triangulation that holds the origin, which follows the last
+    # bits of the grasp matrix: the preset builds it with Dex-Net's own
+    # operations, so those rows must agree as tightly as the others.
     boundary = np.abs(got.value) <= defaults.PEER_BOUNDARY_RTOL * S
     boundary &= (ref > 0) & (name == "dexnet")
-    strict = ~boundary
     nfc = -1.0 if name == "graspit" else defaults.DEXNET_NOT_FORCE_CLOSURE
     report[(name, kind)] = {
-        "max_rel": float(err[strict].max()), "rows": len(ref),
+        "max_rel": float(err.max()), "rows": len(ref),
         "peer_not_fc": int(np.sum(ref == nfc)), "boundary": int(boundary.sum()),
         "boundary_max_abs": float(np.abs(got.peer_value - ref)[boundary].max(initial=0.0))}
-    bad = np.flatnonzero(strict & (err > RTOL))
+    bad = np.flatnonzero(err > RTOL)
     assert not len(bad), (name, kind, [(int(i), got.peer_value[i], ref[i], got.value[i])
                                        for i in bad[:5]])
-    assert np.all(np.abs(got.peer_value - ref)[boundary] <= np.sqrt(defaults.DEXNET_REGULARIZER))
     assert np.all(got.peer_value[boundary] > 0)
     return got, ref, S
 
@@ -276,3 +168,47 @@ def test_score_command_writes_the_peers_number(tmp_path):
         np.testing.assert_array_equal(g.results["lower"], want.value)
         assert g.meta["peer"] == want.peer
         assert g.meta["model"]["tangent_frame"] == peers.PRESETS[name]["model"]["tangent_frame"]
+
+
+@pytest.mark.parametrize("kind", ["sphere", "box", "cylinder"])
+def test_dexnet_grasp_matrix_is_dexnets_bit_for_bit(kind):
+    # The preset's batched host construction against the per-contact loop
+    # above: the same bits, so Qhull sees the same input as Dex-Net's.
+    p, nrm, _ = _grasps(kind, seed=zlib.crc32(f"matrix/{kind}".encode()), n=8)
+    model, _ = peers.preset("dexnet", MESHES[kind])
+    c = np.asarray(model.center)
+    for soft in (True, False):
+        got = peers.dexnet_grasp_matrix(p, nrm, 0.5, edges=8, torque_scale=1000.0, center=c,
+                                        finger_radius=0.005 if soft else None)
+        assert got.shape == (len(p), 4 * 8 + (8 if soft else 0), 6)
+        for b in range(len(p)):
+            np.testing.assert_array_equal(
+                got[b], dexnet_grasp_matrix(p[b], nrm[b], 0.5, 8, 1000.0, c, soft=soft))
+    # Normals that are not unit are normalised first.
+    np.testing.assert_array_equal(
+        peers.dexnet_grasp_matrix(p, 3.0 * nrm, 0.5, edges=8, torque_scale=1000.0, center=c),
+        peers.dexnet_grasp_matrix(p, 3.0 * nrm / np.linalg.norm(3.0 * nrm, axis=-1,
+                                                                 keepdims=True),
+                                  0.5, edges=8, torque_scale=1000.0, center=c))
+
+
+def test_score_command_in_float32_gives_dexnets_number(tmp_path):
+    # The CLI runs JAX in float32 by default; the peer's number must not
+    # depend on that (its grasp matrix and QPs are float64 host code).
+    import subprocess
+    import sys
+
+    from gqjax.io.grasp_files import GraspSet, load_grasps, save_grasps
+
+    mesh = MESHES["sphere"]
+    mesh.export(tmp_path / "sphere.stl")
+    mesh = trimesh.load(tmp_path / "sphere.stl")
+    p, nrm = sphere_grasps(np.random.default_rng(7), BATCH, 4, radius=SPHERE_R)
+    save_grasps(tmp_path / "g.npz", GraspSet(p, nrm, True, 0.5))
+    env = {k: v for k, v in __import__("os").environ.items() if k != "JAX_ENABLE_X64"}
+    subprocess.run([sys.executable, "-m", "gqjax.cli", "score", str(tmp_path / "sphere.stl"),
+                    str(tmp_path / "g.npz"), "--config", "dexnet", "--out",
+                    str(tmp_path / "out.json"), "--quiet", "--no-cache"], check=True, env=env)
+    got = load_grasps(tmp_path / "out.json").results["value"]
+    ref, S = _reference("dexnet", p, nrm, np.ones(p.shape[:2], bool), mesh)
+    assert np.all(rel_err(got, ref, S, floor=FLOOR) <= RTOL)

@@ -488,15 +488,19 @@ DEXNET_WEIGHT_THRESH = 1e-4
 DEXNET_MIN_SUPPORT = 5
 DEXNET_REGULARIZER = 1e-10
 DEXNET_NOT_FORCE_CLOSURE = 0.0
+# Dex-Net's contacts carry unit normals and use them as given; the preset does
+# the same for a normal whose length is 1 to within this (a few float64 ulps:
+# renormalising such a normal moves a third of them by an ulp, which can flip
+# Qhull's triangulation on the boundary) and normalises any other.
+DEXNET_UNIT_NORMAL_TOL = 4 * 2.0 ** -52
 # GraspIt! (contact frame, QualEpsilon): n counts as parallel to e_x, and the
 # frame switches to n x e_z, when |n x e_x| is at most this.
 GRASPIT_PARALLEL_TOL = 1e-12
 GRASPIT_NOT_FORCE_CLOSURE = -1.0
-# GraspIt! runs Qhull with joggle (QJ): inputs move by ~1e-11 of the wrench
-# scale S, so its sign of a grasp within ~1e-10 S of the boundary is the
-# joggle's.  The preset reports 0.0 (on the boundary) for a certified gqjax
-# value in [-GRASPIT_BOUNDARY_RTOL * S, 0] and -1.0 only below that.
-GRASPIT_BOUNDARY_RTOL = 1e-10
+# GraspIt! runs Qhull with joggle (QJ) and keeps its facets' planes (Pp
+# silences the precision warnings joggle makes moot).  Qhull's joggle seed is
+# fixed unless QR is given, so the joggled hull is reproducible.
+GRASPIT_QHULL_OPTIONS = "QJ Pp"
 # The nearest facet's vertices (gqjax.metrics.peers, Dex-Net's value): the points
 # whose support value in the weakest direction is within this fraction of S
 # of the maximum.  Far below any real gap between a facet's vertices and the

@@ -15,11 +15,13 @@ wrench set, but each builds its wrenches and reports edge cases its own way
   the value is 0.0.  Its value is the smallest regularised QP value
   ``sqrt(|F v|^2 + 1e-10 |v|^2)`` over the hull's facets ``F``.
 * GraspIt!: its tangent frame (``tangent_frame="graspit"``), torques
-  ``(p - c) x f / maxRadius`` about the centre of gravity, Qhull with joggle;
-  epsilon is the smallest facet distance, or -1.0 when the origin is outside.
+  ``(p - c) x f / maxRadius`` about the centre of gravity, Qhull with joggle
+  (``QJ``); epsilon is the joggled hull's smallest facet distance, or -1.0
+  when the origin is outside it.
 
-:func:`quality` builds the wrenches with :func:`gqjax.contact_wrench_sets` (the
-peer's frame and soft finger) and solves them with
+:func:`quality` builds the wrenches (Dex-Net's grasp matrix on the host with
+Dex-Net's own operations, :func:`dexnet_grasp_matrix`; GraspIt!'s with
+:func:`gqjax.contact_wrench_sets` and its frame) and solves them with
 :func:`gqjax.point_set_quality`, so the result carries gqjax's certified
 signed value, bounds and status as always; the peer's number is the extra
 field :attr:`PeerQuality.peer_value`.  Dex-Net's value needs its regularised
@@ -29,7 +31,8 @@ direction).  Where Dex-Net's number depends on how Qhull triangulates the hull
 (the origin on or outside the boundary, or a facet that is not a simplex; its
 value there is the regulariser's ``sqrt(1e-10 |v|^2)`` over Qhull's simplices)
 the facet QPs run over scipy's Qhull triangulation, as Dex-Net's do over
-pyhull's.  GraspIt!'s number is gqjax's certified value with -1.0 outside.
+pyhull's.  GraspIt!'s number comes from Qhull with joggle on its wrenches,
+as GraspIt! computes it (:func:`graspit_value`).
 
 Everything here is host code around the public engine calls; nothing is
 differentiable (the peers' numbers are not: Dex-Net's has a 0.0 cliff,
@@ -51,8 +54,9 @@ from gqjax.metrics.gws import point_set_quality
 from gqjax.wrench.model import GraspModel
 from gqjax.wrench import cones as wrench_lib
 
-__all__ = ["PEERS", "PRESETS", "PeerQuality", "dexnet_value", "graspit_value",
-           "min_norm_regularized", "preset", "quality", "score"]
+__all__ = ["PEERS", "PRESETS", "PeerQuality", "dexnet_grasp_matrix", "dexnet_value",
+           "graspit_value", "graspit_wrenches", "min_norm_regularized", "preset", "quality",
+           "score"]
 
 PEERS = ("dexnet", "graspit")
 
@@ -161,6 +165,17 @@ def _wrench_sets(points, normals, friction, model):
     return jax.vmap(one)(points, normals, friction)
 
 
+def _builds_like(model: GraspModel, peer: str) -> bool:
+    """Whether the peer's own construction (:func:`dexnet_grasp_matrix`,
+    :func:`graspit_wrenches`) gives the model's wrenches: the peer's frame,
+    its finger model (GraspIt!: hard fingers), one torque scale and centre."""
+    soft_ok = model.soft_finger is None or (peer == "dexnet" and model.soft_model == "dexnet"
+                                            and np.ndim(model.soft_finger) == 0)
+    return (isinstance(model.tangent_frame, str) and model.tangent_frame == peer and soft_ok
+            and np.ndim(model.torque_scale) == 0
+            and (model.center is None or np.shape(model.center) == (3,)))
+
+
 def _row_valid(points, normals, mask, friction) -> np.ndarray:
     """(B,) host check: used contacts finite, normals non-zero, friction > 0."""
     finite = np.all(np.isfinite(points), -1) & np.all(np.isfinite(normals), -1)
@@ -226,15 +241,28 @@ def quality(points, normals, model: GraspModel, peer: str, *, mask=None,
     n_s = np.where(safe[..., None], n, [0.0, 0.0, 1.0])
     mu_s = np.where(safe, mu, 0.5)
     k = model.edges
-    W = np.asarray(_wrench_sets(jnp.asarray(p_s), jnp.asarray(n_s), jnp.asarray(mu_s),
-                                model.replace(friction=0.5)), np.float64).copy()
     # Columns in Dex-Net's grasp-matrix order: every contact's cone edges,
     # then the +torsion column of every contact, then the -torsion ones
     # (Qhull's triangulation, and so Dex-Net's boundary values, follow the
     # input order).
     order = np.concatenate([np.arange(m * k).reshape(m, k)[:, :model.cone].ravel(),
                             np.arange(m * k).reshape(m, k)[:, model.cone:].T.ravel()])
-    W = W.reshape(B, m * k, 6)[:, order]
+    # The peers' own constructions on the host, in float64 whatever JAX's
+    # precision: their numbers follow the last bits of these wrenches.
+    center = np.zeros(3) if model.center is None else np.asarray(model.center, np.float64)
+    if peer == "dexnet" and _builds_like(model, "dexnet"):
+        W = dexnet_grasp_matrix(p_s, n_s, mu_s, edges=int(model.cone),
+                                torque_scale=float(model.torque_scale), center=center,
+                                finger_radius=model.soft_finger)
+    elif peer == "graspit" and _builds_like(model, "graspit"):
+        W = graspit_wrenches(p_s, n_s, mu_s, edges=int(model.cone),
+                             max_radius=1.0 / float(model.torque_scale), center=center)
+    else:
+        # Another frame or soft finger: gqjax's traced construction (in
+        # JAX's precision: float32 unless jax_enable_x64).
+        W = np.asarray(_wrench_sets(jnp.asarray(p_s), jnp.asarray(n_s), jnp.asarray(mu_s),
+                                    model.replace(friction=0.5)), np.float64)
+        W = W.reshape(B, m * k, 6)[:, order]
     W[~valid] = np.nan
     wmask = np.repeat(mk, k, axis=1)[:, order]
     q = point_set_quality(W, mask=wmask, config=config)
@@ -247,36 +275,185 @@ def quality(points, normals, model: GraspModel, peer: str, *, mask=None,
     return PeerQuality(*fields, peer=peer)
 
 
-# --- GraspIt! ---------------------------------------------------------------------
+# --- Dex-Net's grasp matrix, built as Dex-Net builds it -----------------------------
+#
+# On the hull's boundary (Dex-Net's soft-finger columns put the origin there
+# whenever the hard-finger part is not in force closure) Dex-Net's number is
+# the regulariser's sqrt(1e-10 |v|^2) over the simplex of Qhull's
+# triangulation that holds the origin, and which simplex that is follows the
+# last bits of the grasp matrix.  gqjax's traced wrenches
+# (gqjax.wrench.cones: XLA's sin/cos, basis times coefficients) round
+# differently, so the peer's grasp matrix is built here on the host with
+# Dex-Net's own operations in Dex-Net's order (numpy ufuncs, LAPACK's SVD):
+# a line-by-line reimplementation of Dex-Net gets the same bits, the same
+# triangulation and so the same number.  Every step below is elementwise
+# IEEE arithmetic, so batching it changes no bit (tests/test_peers.py checks
+# it against a per-contact loop).
 
-def graspit_value(wrenches, q: Quality, *, mask=None):
-    """GraspIt!'s epsilon from gqjax's certified quality of its L1 wrench set.
+def dexnet_grasp_matrix(points, normals, friction, *, edges: int, torque_scale: float,
+                        center, finger_radius: Optional[float] = None) -> np.ndarray:
+    """Dex-Net's grasp matrix, column for column and bit for bit (host numpy).
+
+    Dex-Net (``contacts.py``, ``quality.py``): the inward normal ``n``; ``(x,
+    y)`` the last two columns of ``U`` from the SVD of ``n`` as a (3, 1)
+    matrix, ``y`` negated when ``(x cross y).n < 0``; ``t1 = cos(a) x + sin(a)
+    y`` for the first of the angles ``a = 0, d, d + d, ...`` (``d = 2 pi /
+    1000``) with the largest positive x component (``a = 0`` if none);
+    ``t2 = n x t1``; edges ``f_j = n + mu (t1 cos(2 pi (j / k)) + t2 sin(2 pi
+    (j / k)))``; torques ``s ((p - c) x f_j)``; soft finger
+    ``+-(((pi r^2) mu) n) s`` as pure torques.
 
     Args:
-      wrenches: (B, n, 6) GraspIt!'s wrenches (for the scale S).
-      q: gqjax's :class:`gqjax.Quality` of ``conv(wrenches)`` (batch B).
+      points: (..., m, 3) contact points.
+      normals: (..., m, 3) inward normals; used as given when their length is
+        1 to within ``DEXNET_UNIT_NORMAL_TOL`` (Dex-Net's contacts carry unit
+        normals), normalised otherwise.
+      friction: (..., m) friction coefficients.
+      edges: k, the cone's edges (Dex-Net's ``num_cone_faces``).
+      torque_scale: s (Dex-Net's ``torque_scaling``).
+      center: (3,) torque centre (Dex-Net: the object's centre of mass).
+      finger_radius: r of Dex-Net's soft finger, or None for hard fingers.
+    Returns:
+      (..., m k [+ 2 m], 6) the grasp matrix's columns as rows, in Dex-Net's
+      order: contact 0's k edges, contact 1's, ...; then the +torsion column
+      of every contact, then the -torsion ones.
+    """
+    p = np.asarray(points, np.float64)
+    n = _unit_normals(normals)
+    mu = np.broadcast_to(np.asarray(friction, np.float64), p.shape[:-1])[..., None]
+    # The contact frame (Dex-Net's Contact3D.tangents).
+    U = np.linalg.svd(n[..., :, None])[0]
+    x, y = U[..., :, 1], U[..., :, 2]
+    y = np.where((np.sum(np.cross(x, y) * n, -1) < 0)[..., None], -y, y)
+    theta = _dexnet_sample_angles()
+    along_x = np.cos(theta) * x[..., 0:1] + np.sin(theta) * y[..., 0:1]
+    best = np.argmax(along_x, axis=-1)
+    best = np.where(np.take_along_axis(along_x, best[..., None], -1)[..., 0] > 0, best, 0)
+    a = theta[best][..., None]
+    t1 = np.cos(a) * x + np.sin(a) * y
+    t2 = np.cross(n, t1)
+    # The cone edges (Contact3D.friction_cone) and their torques (Contact3D.torques).
+    j = np.arange(edges, dtype=np.float64) / float(edges)
+    c, s_ = np.cos(2 * np.pi * j)[:, None], np.sin(2 * np.pi * j)[:, None]
+    f = n[..., None, :] + mu[..., None] * (t1[..., None, :] * c + t2[..., None, :] * s_)
+    arm = p - np.asarray(center, np.float64)
+    torque = np.cross(arm[..., None, :], f)
+    cols = np.concatenate([f, torque_scale * torque], -1)
+    cols = cols.reshape(p.shape[:-2] + (-1, 6))
+    if finger_radius is None:
+        return cols
+    # The soft finger's pure-torque columns (PointGraspMetrics3D.grasp_matrix).
+    torsion = np.pi * finger_radius ** 2 * mu * n * torque_scale
+    zero = np.zeros_like(torsion)
+    return np.concatenate([cols, np.concatenate([zero, torsion], -1),
+                           np.concatenate([zero, -torsion], -1)], -2)
+
+
+def _unit_normals(normals) -> np.ndarray:
+    # The peers' contacts carry unit normals and use them as given:
+    # renormalising an already-unit one moves a third of them by an ulp.
+    n = np.asarray(normals, np.float64)
+    length = np.linalg.norm(n, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(np.abs(length - 1.0) <= defaults.DEXNET_UNIT_NORMAL_TOL, n, n / length)
+
+
+def _dexnet_sample_angles() -> np.ndarray:
+    # Accumulated by repeated addition of 2 pi / N, as Dex-Net's loop does.
+    samples = int(defaults.DEXNET_TANGENT_SAMPLES)
+    step, theta, out = 2 * np.pi / float(samples), 0, []
+    for _ in range(samples):
+        out.append(theta)
+        theta = theta + step
+    return np.asarray(out, np.float64)
+
+
+# --- GraspIt! ---------------------------------------------------------------------
+
+def graspit_wrenches(points, normals, friction, *, edges: int, max_radius: float,
+                     center) -> np.ndarray:
+    """GraspIt!'s L1 wrenches, built in the order of its definition (host numpy).
+
+    GraspIt!: ``tX = normalize(n x e_x)`` (``n x e_z`` when ``n`` is parallel
+    to ``e_x``), ``tY = n x tX``; edges ``f_i = n + mu (cos(a_i) tX + sin(a_i)
+    tY)``, ``a_i = 2 pi i / k``; torques ``((p - c) x f_i) / maxRadius`` about
+    the centre of gravity.  Its joggled Qhull (:func:`graspit_value`) retries
+    with a larger joggle where a hull is nearly flat, and how often follows
+    the input's last bits: so the wrenches are built here with that
+    definition's operations, not by gqjax's traced construction.
+
+    Args:
+      points: (..., m, 3) contact points.
+      normals: (..., m, 3) inward normals; used as given when unit to
+        ``DEXNET_UNIT_NORMAL_TOL`` (GraspIt!'s contacts carry unit normals),
+        normalised otherwise.
+      friction: (..., m) friction coefficients.
+      edges: k, the friction edges per contact.
+      max_radius: the object's largest vertex distance from ``center``.
+      center: (3,) the centre of gravity.
+    Returns:
+      (..., m k, 6) wrenches, contact by contact, edge by edge.
+    """
+    p = np.asarray(points, np.float64)
+    n = _unit_normals(normals)
+    mu = np.broadcast_to(np.asarray(friction, np.float64), p.shape[:-1])[..., None, None]
+    tx = np.cross(n, [1.0, 0.0, 0.0])
+    parallel = np.linalg.norm(tx, axis=-1, keepdims=True) <= defaults.GRASPIT_PARALLEL_TOL
+    tx = np.where(parallel, np.cross(n, [0.0, 0.0, 1.0]), tx)
+    tx = tx / np.linalg.norm(tx, axis=-1, keepdims=True)
+    ty = np.cross(n, tx)
+    a = 2 * np.pi * np.arange(edges, dtype=np.float64) / edges
+    c, s_ = np.cos(a)[:, None], np.sin(a)[:, None]
+    f = n[..., None, :] + mu * (c * tx[..., None, :] + s_ * ty[..., None, :])
+    torque = np.cross((p - np.asarray(center, np.float64))[..., None, :], f) / max_radius
+    return np.concatenate([f, torque], -1).reshape(p.shape[:-2] + (-1, 6))
+
+
+
+def graspit_value(wrenches, q: Quality, *, mask=None):
+    """GraspIt!'s epsilon of its L1 wrench set, computed as GraspIt! does.
+
+    GraspIt! (``QualEpsilon`` on its L1 grasp wrench space) runs Qhull with
+    joggle (``QJ``) on the wrenches and reports the smallest facet distance,
+    or -1.0 when a facet has the origin outside.  The joggle moves every
+    coordinate by ~1e-11 of the wrench scale, so near the boundary (and for
+    values below ~1e-5 S) GraspIt!'s number is the joggled hull's, not the
+    exact one: the peer's number here is that joggled hull's too, from the
+    same Qhull with the same (fixed) joggle seed, so that a reimplementation
+    of GraspIt!'s definition gets the same number.  gqjax's exact value is
+    ``q.value``.
+
+    Args:
+      wrenches: (B, n, 6) GraspIt!'s wrenches.
+      q: gqjax's :class:`gqjax.Quality` of ``conv(wrenches)`` (batch B): rows
+        it flags ``INVALID_INPUT`` get NaN.
       mask: optional (B, n) bool wrenches in use.
     Returns:
-      ``(value (B,), force_closure (B,) bool)``: the certified value when it
-      is positive, 0.0 within ``GRASPIT_BOUNDARY_RTOL * S`` below the
-      boundary (where GraspIt!'s joggled Qhull decides the sign at random),
-      -1.0 otherwise; NaN for invalid rows.
+      ``(value (B,), force_closure (B,) bool)``: epsilon when the origin is
+      inside the joggled hull, else -1.0 (also when Qhull fails); NaN for
+      invalid rows.
     """
     W = np.asarray(wrenches, np.float64)
     mk = np.ones(W.shape[:2], bool) if mask is None else np.asarray(mask, bool)
-    S = _scale(W, mk)
-    v = np.asarray(q.value, np.float64)
-    out = np.where(v > 0, v, np.where(v >= -defaults.GRASPIT_BOUNDARY_RTOL * S, 0.0,
-                                      defaults.GRASPIT_NOT_FORCE_CLOSURE))
     invalid = (np.asarray(q.status) & int(Status.INVALID_INPUT)) != 0
-    out = np.where(invalid, np.nan, out)
+    out = np.full(W.shape[0], np.nan)
+    for b in np.flatnonzero(~invalid):
+        out[b] = _graspit_one(W[b][mk[b]])
     return out, (out > 0) & ~invalid
 
 
-def _scale(W, mk):
-    with np.errstate(invalid="ignore"):
-        norms = np.where(mk, np.linalg.norm(np.where(np.isfinite(W), W, 0.0), axis=-1), 0.0)
-    return np.maximum(norms.max(axis=-1), np.finfo(np.float64).tiny)
+def _graspit_one(G):
+    """GraspIt!'s epsilon of one wrench set G (n, 6) (host Qhull, ``QJ``)."""
+    import scipy.spatial
+
+    try:
+        hull = scipy.spatial.ConvexHull(G, qhull_options=defaults.GRASPIT_QHULL_OPTIONS)
+    except (scipy.spatial.QhullError, ValueError):
+        return defaults.GRASPIT_NOT_FORCE_CLOSURE
+    offsets = hull.equations[:, -1]         # n.x + offset <= 0 inside
+    if np.any(offsets > 0):
+        return defaults.GRASPIT_NOT_FORCE_CLOSURE
+    return float(np.min(-offsets))
 
 
 # --- Dex-Net ------------------------------------------------------------------------
@@ -299,7 +476,7 @@ def dexnet_value(wrenches, q: Quality, *, mask=None):
     W = np.asarray(wrenches, np.float64)
     mk = np.ones(W.shape[:2], bool) if mask is None else np.asarray(mask, bool)
     status = np.asarray(q.status)
-    direction = np.asarray(q.direction, np.float64)
+    direction = np.asarray(q.direction)
     out = np.full(W.shape[0], np.nan)
     fc = np.zeros(W.shape[0], bool)
     for b in range(W.shape[0]):
@@ -329,7 +506,8 @@ def _dexnet_one(G, u, q_value):
     # reach closer to the origin: hence the tight PEER_FACE_RTOL).  When that
     # facet is a simplex with the foot point inside, no triangulation can
     # change its QP, and Qhull is not needed.
-    if q_value > defaults.PEER_BOUNDARY_RTOL * S:
+    # (u must be accurate to far below PEER_FACE_RTOL: float64 only.)
+    if u.dtype == np.float64 and q_value > defaults.PEER_BOUNDARY_RTOL * S:
         h = G @ u
         face = _unique_rows(G[h >= h.max() - defaults.PEER_FACE_RTOL * S], S)
         if len(face) == 6 and np.linalg.matrix_rank(face[1:] - face[0]) == 5:
