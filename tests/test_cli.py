@@ -394,6 +394,20 @@ def test_ctrl_c_exits_130_at_once_without_partial_output(tmp_path):
     assert not [p for p in tmp_path.iterdir() if "partial" in p.name]
 
 
+def test_closed_pipe_ends_quietly(tmp_path):
+    """`gqjax score ... | head -0`: exit 141 (SIGPIPE) with nothing on stderr."""
+    import os
+
+    g = _box_grasps(tmp_path / "g.npz")
+    proc = subprocess.Popen([sys.executable, "-m", "gqjax.cli", "score", "box", str(g)],
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()              # gone before the first line: every write fails
+    err = proc.stderr.read()
+    assert proc.wait(timeout=300) == cli.EXIT_BROKEN_PIPE, err
+    assert "Broken pipe" not in err and "Traceback" not in err, err
+
+
 def test_compilation_cache_dir_is_xdg(monkeypatch, tmp_path):
     from gqjax import runtime
 

@@ -27,6 +27,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_INPUT, EXIT_MISSING = 0, 1, 2, 3, 4
+EXIT_BROKEN_PIPE = 141      # 128 + SIGPIPE, what a Unix tool's shell reports
 
 
 class CLIError(Exception):
@@ -1390,6 +1391,17 @@ def _main(argv: Optional[Sequence[str]]) -> int:
     except KeyboardInterrupt:
         print(f"gqjax {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (`gqjax demo | head`): stop as a Unix tool
+        # does on SIGPIPE, silently, with 128 + SIGPIPE; stdout goes to
+        # /dev/null so the interpreter's last flush cannot raise again.
+        import os
+
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return EXIT_BROKEN_PIPE
     except MemoryError:
         print(f"gqjax {args.command}: error: out of memory; ask for less (fewer grasps, "
               "seeds or samples)", file=sys.stderr)
