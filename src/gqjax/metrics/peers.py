@@ -19,9 +19,9 @@ wrench set, but each builds its wrenches and reports edge cases its own way
   (``QJ``); epsilon is the joggled hull's smallest facet distance, or -1.0
   when the origin is outside it.
 
-:func:`quality` builds the wrenches (Dex-Net's grasp matrix on the host with
-Dex-Net's own operations, :func:`dexnet_grasp_matrix`; GraspIt!'s with
-:func:`gqjax.contact_wrench_sets` and its frame) and solves them with
+:func:`quality` builds the peer's wrenches on the host in float64 with the
+peer's own operations (:func:`dexnet_grasp_matrix`, :func:`graspit_wrenches`)
+and solves them with
 :func:`gqjax.point_set_quality`, so the result carries gqjax's certified
 signed value, bounds and status as always; the peer's number is the extra
 field :attr:`PeerQuality.peer_value`.  Dex-Net's value needs its regularised
