@@ -143,6 +143,64 @@ def _scipy_squeeze_lp(points, normals, mask, mu, center, ts, cone="mujoco"):
     return full.fun, least.fun
 
 
+def _scipy_finger_lp(points, normals, mask, mu, center, ts, cone=8):
+    """The "finger" objective's LP for a balanced grasp, built independently
+    (HiGHS): max t s.t. zero net wrench, every edge weight >= t / k, every
+    finger's normal force <= 1. Returns t."""
+    from scipy.optimize import linprog
+
+    e = np.asarray(validate.cone_edges(normals, mu, cone))[mask]    # (m', k, 3)
+    m, k = e.shape[:2]
+    p = points[mask]
+    W = np.array([np.r_[e[i, j], ts * np.cross(p[i] - center, e[i, j])]
+                  for i in range(m) for j in range(k)]).T
+    fingers = np.kron(np.eye(m), np.ones((1, k)))                 # normal force of each finger
+    A_ub = np.block([[fingers, np.zeros((m, 1))], [-np.eye(m * k), np.full((m * k, 1), 1 / k)]])
+    b_ub = np.r_[np.ones(m), np.zeros(m * k)]
+    res = linprog(np.r_[np.zeros(m * k), -1.0], A_ub=A_ub, b_ub=b_ub,
+                  A_eq=np.hstack([W, np.zeros((6, 1))]), b_eq=np.zeros(6),
+                  bounds=[(0, None)] * (m * k + 1), method="highs")
+    return -res.fun
+
+
+@pytest.mark.parametrize("cone", ["mujoco", 8])
+def test_balanced_squeeze_finger_objective_matches_scipy_highs(cone):
+    """The default objective: on balanced grasps the LP's t is HiGHS's
+    optimum; on the others the net wrench is the least one (the "edge"
+    LP's, same cones: total >= 1 with fingers <= 1 is the same ratio)."""
+    rng = np.random.default_rng(5)
+    n_grasps, m = 8, 4
+    p = rng.normal(size=(n_grasps, m, 3))
+    p *= 0.05 / np.linalg.norm(p, axis=-1, keepdims=True)
+    nrm = -p / 0.05 + 0.4 * rng.normal(size=p.shape)
+    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+    mask = np.ones((n_grasps, m), bool)
+    mask[:3, 3] = False
+    mu, center, ts = 0.6, np.array([0.001, -0.002, 0.0]), 1 / 0.05
+    assert defaults.VALIDATE_SQUEEZE_OBJECTIVE == "finger"
+    sq = validate.balanced_squeeze(p, nrm, mu, mask=mask, center=center, torque_scale=ts,
+                                   cone=cone)
+    kinds = set()
+    for g in range(n_grasps):
+        _, least = _scipy_squeeze_lp(p[g], nrm[g], mask[g], mu, center, ts, cone)
+        assert sq.balanced[g] == (least < 1e-9), g
+        kinds.add(bool(sq.balanced[g]))
+        if sq.balanced[g]:
+            want = _scipy_finger_lp(p[g], nrm[g], mask[g], mu, center, ts, cone)
+            np.testing.assert_allclose(sq.margin[g], want, rtol=1e-6, atol=1e-7)
+        else:
+            assert least - 1e-9 <= sq.residual[g] <= least + 10 / defaults.VALIDATE_LP_PENALTY
+    assert kinds == {True, False}
+    fn = np.einsum("nmd,nmd->nm", sq.forces, nrm)
+    np.testing.assert_allclose(fn.max(axis=1), 1.0, atol=1e-12)
+    assert np.all(sq.forces[~mask] == 0)
+    b = sq.balanced
+    np.testing.assert_allclose(sq.forces[b].sum(axis=1), 0.0, atol=1e-6)
+    np.testing.assert_allclose(np.cross(p[b], sq.forces[b]).sum(axis=1), 0.0, atol=1e-7)
+    # Every active finger presses with at least t (the margin) where balanced.
+    assert np.all(np.where(mask[b], fn[b], 1.0) >= sq.margin[b, None] - 1e-7)
+
+
 @pytest.mark.parametrize("cone", ["mujoco", 8])
 def test_balanced_squeeze_matches_scipy_highs(cone):
     rng = np.random.default_rng(5)
@@ -155,7 +213,7 @@ def test_balanced_squeeze_matches_scipy_highs(cone):
     mask[:3, 3] = False
     mu, center, ts = 0.6, np.array([0.001, -0.002, 0.0]), 1 / 0.05
     sq = validate.balanced_squeeze(p, nrm, mu, mask=mask, center=center, torque_scale=ts,
-                                   cone=cone)
+                                   cone=cone, objective="edge")
     kinds = set()
     for g in range(n_grasps):
         want, least = _scipy_squeeze_lp(p[g], nrm[g], mask[g], mu, center, ts, cone)
@@ -201,6 +259,41 @@ def test_balanced_squeeze_of_textbook_grasps():
     assert sq.residual[3] > 0.1
     low = validate.balanced_squeeze(p, n, 0.4, mask=m)
     np.testing.assert_array_equal(low.balanced, [True, False, True, False])
+
+
+def test_finger_objective_loads_every_finger():
+    """Four fingers on the box's +-y faces (two opposing pairs, offset): the
+    "edge" objective (least edge weight per unit TOTAL force) leaves one
+    finger at 0.10 of the strongest; the default "finger" objective (least
+    share per unit of the STRONGEST finger, the force limit the squeeze is
+    scaled to) presses every finger with at least t = 0.163 (HiGHS's
+    optimum, scipy above) along its normal plus a force inside its cone, in
+    equilibrium, with the same 8-edge cones."""
+    p = np.array([[[0.001, -HY, 0.023], [-0.011, HY, -0.008], [-0.019, HY, -0.013],
+                   [-0.046, -HY, 0.0]]])
+    n = np.array([[[0, 1.0, 0], [0, -1.0, 0], [0, -1.0, 0], [0, 1.0, 0]]])
+    mu, ts = 0.5, 1 / 0.066
+    edge = validate.balanced_squeeze(p, n, mu, torque_scale=ts, objective="edge")
+    sq = validate.balanced_squeeze(p, n, mu, torque_scale=ts)
+    assert edge.balanced[0] and sq.balanced[0]
+    fe = np.einsum("md,md->m", edge.forces[0], n[0])
+    ff = np.einsum("md,md->m", sq.forces[0], n[0])
+    assert fe.min() < 0.11                                   # nearly unloaded
+    t = sq.margin[0]
+    want = _scipy_finger_lp(p[0], n[0], np.ones(4, bool), mu, np.zeros(3), ts)
+    np.testing.assert_allclose(t, want, rtol=1e-6)
+    assert t > 1.5 * fe.min()
+    np.testing.assert_allclose(ff.max(), 1.0, atol=1e-12)
+    assert np.all(ff >= t - 1e-9)
+    # f_i - t n_i lies in its cone (friction margin), net wrench zero.
+    rest = sq.forces[0] - t * n[0]
+    rn = np.einsum("md,md->m", rest, n[0])
+    assert np.all(np.linalg.norm(rest - rn[:, None] * n[0], axis=-1) <= mu * rn + 1e-9)
+    np.testing.assert_allclose(sq.forces[0].sum(0), 0.0, atol=1e-9)
+    np.testing.assert_allclose(np.cross(p[0], sq.forces[0]).sum(0), 0.0, atol=1e-10)
+    # The edge solution's own share per unit of its strongest finger is lower.
+    k = edge.weights.shape[-1]
+    assert edge.weights[0].min() * k / (edge.weights[0].sum(1).max()) < t - 0.05
 
 
 def test_balanced_squeeze_uses_the_simulated_coulomb_cone(result):
@@ -350,6 +443,7 @@ def test_result_shapes_settings_and_protocol(result):
     s = result.settings
     assert s["friction"] == 0.5 and s["num_contacts"] == 3 and s["hull_vertices"] == 8
     assert s["squeeze_mode"] == "balanced" and s["lp_cone"] == 8
+    assert s["squeeze_objective"] == "finger"
     np.testing.assert_allclose(s["mass"], np.prod(EXTENTS) * validate.DENSITY)
     np.testing.assert_allclose(s["disturbance_force"], s["mass"] * validate.GRAVITY)
     np.testing.assert_allclose(s["squeeze_force"], s["kp"] * s["squeeze_depth"])
@@ -358,7 +452,8 @@ def test_result_shapes_settings_and_protocol(result):
     text = "\n".join(lines)
     for needle in ("3 x m g", "1 x m g", "100 steps of 2 ms", "150 steps", "< 10 mm",
                    "< 10 deg", "elliptic", "condim 3", "solref 0.004 1",
-                   "solimp 0.99 0.999 0.0005 0.5 2", "margin 0", "balanced"):
+                   "solimp 0.99 0.999 0.0005 0.5 2", "margin 0", "balanced",
+                   "every finger's least normal force"):
         assert needle in text, needle
 
 
@@ -394,6 +489,7 @@ def test_chunks_progress_and_determinism(result):
     (dict(friction=0.0), "friction"),
     (dict(friction=-1.0), "friction"),
     (dict(disturbance=0.0), "disturbance"),
+    (dict(squeeze_objective="sum"), "squeeze_objective"),
     (dict(mask=np.ones((2, 2), bool)), "mask"),
     (dict(squeeze_steps=0), "squeeze_steps"),
     (dict(condim=5), "condim"),
@@ -408,6 +504,11 @@ def test_bad_input_raises(kwargs, match):
     grasps = args.pop("grasps")
     with pytest.raises(ValueError, match=match):
         validate.simulate(_box(), grasps, **args)
+
+
+def test_balanced_squeeze_bad_objective():
+    with pytest.raises(ValueError, match="objective"):
+        validate.balanced_squeeze(np.zeros((1, 2, 3)), np.ones((1, 2, 3)), 0.5, objective="sum")
 
 
 def test_balanced_squeeze_bad_cone():

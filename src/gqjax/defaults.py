@@ -666,6 +666,27 @@ VALIDATE_LP_CONE_FRACTION = 1.0
 # balanced squeeze gets a zero net wrench (exact penalty, dual multipliers
 # below it), one without gets the least net wrench within 1 / PENALTY.
 VALIDATE_LP_PENALTY = 1e3
+# Objective of the balanced squeeze LP.  "finger": every finger's normal
+# force is at most the strongest finger's (the force limit, 1), and the LP
+# maximises t with every edge weight >= t / k, i.e. each finger presses with
+# t n_i plus a force inside its cone: the weakest finger's normal force and
+# friction margin (mu t cos(pi/k) in any tangential direction) per unit of
+# the finger force limit, the max-min margin of grasp force optimisation
+# (Kerr & Roth 1986, Buss et al. 1996) under per-finger force limits.  That
+# is the normalisation the squeeze is then applied in: a hand's fingers each
+# have a force (torque) limit, and the squeeze scales the strongest finger
+# to it (VALIDATE_SQUEEZE_RATIO), so the objective should be the weakest
+# finger's margin relative to the strongest, not to the total.  "edge" (the
+# objective before): the least edge weight per unit total normal force; at
+# its optimum the weakest finger of the top-decile random box grasps of
+# bench_validate pressed with 0.09-0.4 of the strongest.  Measured (CPU,
+# bench_validate --quick --compare-objective; box seeds 0 and 1, bottle): the
+# two optima differ by more than 0.02 in the weakest finger's normal force
+# (per unit of the strongest) on 21 of 117 balanced grasps, and no grasp's
+# outcome differs (320 grasps): the balanced force sets of those grasps
+# leave the weakest finger no larger friction-margined share (HiGHS), so the
+# objective was not what failed them.
+VALIDATE_SQUEEZE_OBJECTIVE = "finger"
 # Interior-point iterations (Mehrotra predictor-corrector, float64): the
 # problems (7 rows, 4m + 13 columns) converge to 1e-9 in 10-15 iterations;
 # the iterate with the smallest residual-plus-gap is kept, so extra

@@ -31,10 +31,12 @@ section "Validation protocol"):
      JAX, float64): non-negative weights on the 8 edges of a pyramid
      inscribed in each contact's Coulomb friction cone (with pyramidal cones,
      ``cone="pyramidal"``: the 4 edges ``n +- mu t1``, ``n +- mu t2`` of
-     MJX's own pyramid in the contact frame it builds), unit
-     total normal force, zero net wrench, maximising the least edge weight
-     (forces well inside their cones, every finger pressing); scaled so the
-     strongest finger presses with ``F = squeeze x m g`` (3 m g). A grasp
+     MJX's own pyramid in the contact frame it builds), zero net wrench,
+     every finger's normal force at most the strongest's, maximising the
+     weakest finger's normal force and friction margin
+     (``squeeze_objective="finger"``; ``"edge"``, the objective before:
+     unit total normal force, maximising the least edge weight); scaled so
+     the strongest finger presses with ``F = squeeze x m g`` (3 m g). A grasp
      with no balanced squeeze (no equilibrium in those cones: not force
      closure, or friction below what the grasp needs) gets the squeeze of
      least net wrench and is flagged ``balanced = False``; its net wrench
@@ -143,6 +145,12 @@ TORSIONAL = defaults.VALIDATE_TORSIONAL_FRICTION
 ROLLING = defaults.VALIDATE_ROLLING_FRICTION
 #: Squeeze modes of :func:`simulate`.
 SQUEEZE_MODES = ("balanced", "equal")
+#: Objectives of the balanced squeeze LP (:func:`balanced_squeeze`):
+#: ``"finger"`` maximises every finger's least normal force and friction
+#: margin against a per-finger force limit (the strongest finger);
+#: ``"edge"`` (before) the least edge weight per unit total normal force.
+SQUEEZE_OBJECTIVES = ("finger", "edge")
+SQUEEZE_OBJECTIVE = defaults.VALIDATE_SQUEEZE_OBJECTIVE
 
 # --- hand mode ------------------------------------------------------------------
 #: Hand geom types that collide with the object hull as they are (the
@@ -186,10 +194,11 @@ class ValidationResult(NamedTuple):
         the same way.
       squeeze_residual: (N,) the squeeze's net wrench, L1 over force and
         torque / hull radius, per unit of total normal force.
-      squeeze_margin: (N,) the balanced LP's least edge weight ``t`` in
-        [0, 1] (1: every cone edge of every finger equally loaded; > 0 with
-        a balanced squeeze means force closure for the LP's cones when the
-        grasp's wrenches span 6-D); 0 for the equal squeeze.
+      squeeze_margin: (N,) the balanced LP's ``t`` in [0, 1]
+        (:class:`SqueezeForces`; 1: every finger equally loaded along its
+        normal; > 0 with a balanced squeeze means force closure for the
+        LP's cones when the grasp's wrenches span 6-D); 0 for the equal
+        squeeze.
     """
 
     success: np.ndarray
@@ -215,7 +224,9 @@ class SqueezeForces(NamedTuple):
       balanced: (N,) bool, net wrench below the tolerance.
       residual: (N,) net wrench (L1 of force and torque / radius) per unit
         total normal force.
-      margin: (N,) least edge weight ``t`` in [0, 1].
+      margin: (N,) the LP's ``t`` in [0, 1]: objective ``"finger"``, the
+        weakest finger's uniform normal force per unit of the strongest
+        finger's; ``"edge"``, the least edge weight times the active edges.
       weights: (N, m, k) edge weights (sum 1 over the active edges).
     """
 
@@ -339,25 +350,41 @@ def _lp_ipm(A, b, c, iters, stop):
 
 
 def _squeeze_lp(points, normals, mask, friction, blocked, center, torque_scale, *, cone, iters,
-                stop, penalty):
+                stop, penalty, objective="finger"):
     """The balanced-squeeze LP of ONE grasp (see :func:`balanced_squeeze`).
 
-    Standard form, variables ``x = [nu (m k), t, s+ (6 + 3m), s- (6 + 3m)] >= 0``,
-    edge weights ``lambda = t / K + nu`` on the K active edges:
-
-      min  -t + penalty * sum(s+ + s-)
-      s.t. G nu + t mean_active(G) + s+ - s- = 0   (net wrench, 6 rows)
-           B nu + t mean_active(B) + s+ - s- = 0   (blocked directions, 3m rows)
-           sum(nu) + t = 1                         (unit total normal force)
-
+    Edge weights ``lambda = nu + (uniform part)`` on the active edges, ``nu >= 0``;
     ``G`` holds the edge wrenches ``[e, s (p - c) x e]``, ``B`` the edges'
     components along each contact's blocked directions (``blocked`` (m, 3, 3)
     rows; zero rows block nothing). Masked contacts' columns are zero with
-    cost 1 (driven to 0).
+    cost 1 (driven to 0). Slacks ``s+, s- >= 0`` (6 + 3m each) carry the net
+    wrench at ``penalty`` per unit.
+
+    ``objective="edge"`` (K active edges, ``lambda = nu + t / K``;
+    variables ``[nu (m k), t, s+, s-]``)::
+
+      min  -t + penalty * sum(s+ + s-)
+      s.t. [G; B] nu + t mean_active([G; B]) + s+ - s- = 0
+           sum(nu) + t = 1                         (unit total normal force)
+
+    ``objective="finger"`` (k edges per contact, ``lambda_ij = nu_ij + t / k``:
+    every active finger's force is ``t n_i`` plus a force inside its cone;
+    variables ``[nu, t, u (m), w, s+, s-]``)::
+
+      min  -t + penalty * sum(s+ + s-)
+      s.t. [G; B] nu + t sum_i mean_j([G; B]_ij) + s+ - s- = 0
+           sum_j nu_ij + t + u_i = 1               (each finger's normal force <= 1)
+           sum(nu) + m_active t - w = 1            (total normal force >= 1)
+
+    The total's lower bound only keeps a grasp with no balanced squeeze from
+    the zero squeeze; with one, the optimum has its strongest finger at 1
+    (a balanced squeeze scales), so the bound is slack.
 
     Returns ``(forces (m, 3), residual (), t (), weights (m, k))``: the forces
     with their blocked components removed (what is applied) and their L1 net
-    wrench per unit total normal force.
+    wrench per unit total normal force; ``t`` the objective's least share
+    (``"edge"``: of the total, over K edges; ``"finger"``: each finger's
+    uniform normal force per unit of the strongest finger's normal force).
     """
     m = points.shape[0]
     dt = points.dtype
@@ -372,20 +399,44 @@ def _squeeze_lp(points, normals, mask, friction, blocked, center, torque_scale, 
     bl = bl * act[None]                                           # row (i, r), column (j, k)
     rows = jnp.concatenate([w.T, bl], axis=0)                      # (6 + 3m, m k)
     nr = rows.shape[0]
-    na = jnp.maximum(jnp.sum(act), 1)
     nv = m * k
     eye = jnp.eye(nr, dtype=dt)
-    A = jnp.concatenate([
-        jnp.concatenate([rows, (jnp.sum(rows, 1) / na)[:, None], eye, -eye], axis=1),
-        jnp.concatenate([act.astype(dt), jnp.ones(1, dt), jnp.zeros(2 * nr, dt)])[None]],
-        axis=0)
-    b = jnp.zeros(nr + 1, dt).at[nr].set(1.0)
-    c = jnp.concatenate([jnp.where(act, 0.0, 1.0).astype(dt), -jnp.ones(1, dt),
-                         jnp.full(2 * nr, penalty, dt)])
+    actf = act.astype(dt)
+    if objective == "edge":
+        na = jnp.maximum(jnp.sum(act), 1)
+        A = jnp.concatenate([
+            jnp.concatenate([rows, (jnp.sum(rows, 1) / na)[:, None], eye, -eye], axis=1),
+            jnp.concatenate([actf, jnp.ones(1, dt), jnp.zeros(2 * nr, dt)])[None]],
+            axis=0)
+        b = jnp.zeros(nr + 1, dt).at[nr].set(1.0)
+        c = jnp.concatenate([jnp.where(act, 0.0, 1.0).astype(dt), -jnp.ones(1, dt),
+                             jnp.full(2 * nr, penalty, dt)])
+    elif objective == "finger":
+        maskf = mask.astype(dt)
+        # Finger rows: contact i's edge columns (its normal force) + t + u_i.
+        fing = jnp.repeat(jnp.eye(m, dtype=dt), k, axis=1) * actf[None]   # (m, m k)
+        A = jnp.concatenate([
+            jnp.concatenate([rows, (jnp.sum(rows, 1) / k)[:, None], jnp.zeros((nr, m + 1), dt),
+                             eye, -eye], axis=1),
+            jnp.concatenate([fing, maskf[:, None], jnp.eye(m, dtype=dt), jnp.zeros((m, 1), dt),
+                             jnp.zeros((m, 2 * nr), dt)], axis=1),
+            jnp.concatenate([actf, jnp.sum(maskf)[None], jnp.zeros(m, dt), -jnp.ones(1, dt),
+                             jnp.zeros(2 * nr, dt)])[None]],
+            axis=0)
+        b = jnp.concatenate([jnp.zeros(nr, dt), jnp.ones(m, dt),
+                             jnp.any(mask).astype(dt)[None]])
+        c = jnp.concatenate([jnp.where(act, 0.0, 1.0).astype(dt), -jnp.ones(1, dt),
+                             jnp.zeros(m + 1, dt), jnp.full(2 * nr, penalty, dt)])
+    else:
+        raise ValueError(f"objective must be one of {SQUEEZE_OBJECTIVES}, got {objective!r}")
     x, _ = _lp_ipm(A, b, c, iters, stop)
     x = jnp.maximum(x, 0.0)
     t = jnp.clip(x[nv], 0.0, 1.0)
-    lam = jnp.where(act, x[:nv] + t / na, 0.0)
+    share = t / (jnp.maximum(jnp.sum(act), 1) if objective == "edge" else k)
+    lam = jnp.where(act, x[:nv] + share, 0.0)
+    if objective == "finger":
+        # The least share per unit of the strongest finger's normal force.
+        t = jnp.clip(t / jnp.maximum(jnp.max(jnp.sum(lam.reshape(m, k), 1)), 1e-300), 0.0, 1.0)
     lam = lam / jnp.maximum(jnp.sum(lam), 1e-300)
     forces = jnp.einsum("mk,mkd->md", lam.reshape(m, k), e)
     forces = forces - jnp.einsum("mrd,mr->md", blocked, jnp.einsum("mrd,md->mr", blocked, forces))
@@ -396,10 +447,11 @@ def _squeeze_lp(points, normals, mask, friction, blocked, center, torque_scale, 
     return forces, jnp.sum(jnp.abs(net)) / total, t, lam.reshape(m, k)
 
 
-@functools.partial(jax.jit, static_argnames=("cone", "iters", "stop", "penalty"))
+@functools.partial(jax.jit, static_argnames=("cone", "iters", "stop", "penalty", "objective"))
 def _squeeze_lp_batch(points, normals, mask, friction, blocked, center, torque_scale, *, cone,
-                      iters, stop, penalty):
-    fn = functools.partial(_squeeze_lp, cone=cone, iters=iters, stop=stop, penalty=penalty)
+                      iters, stop, penalty, objective):
+    fn = functools.partial(_squeeze_lp, cone=cone, iters=iters, stop=stop, penalty=penalty,
+                           objective=objective)
     return jax.vmap(fn, in_axes=(0, 0, 0, 0, 0, None, None))(points, normals, mask, friction,
                                                              blocked, center, torque_scale)
 
@@ -415,22 +467,41 @@ def _net_residual(points, normals, mask, forces, center, torque_scale):
 def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
                      torque_scale: Optional[float] = None, cone=defaults.VALIDATE_LP_CONE,
                      cone_fraction: Optional[float] = None, blocked=None,
-                     batch_size: Optional[int] = None) -> SqueezeForces:
+                     batch_size: Optional[int] = None,
+                     objective: str = SQUEEZE_OBJECTIVE) -> SqueezeForces:
     """Contact forces in equilibrium for each grasp: a small LP per grasp, batched.
 
     For each grasp, non-negative weights ``lambda_ij`` on the edges
     ``e_ij`` of each contact's friction cone (:func:`cone_edges`; by default
-    8 edges inscribed in the Coulomb cone the simulation uses), with unit
-    total (``sum lambda = 1``, i.e. unit total normal force) and zero net
-    wrench ``sum_ij [e_ij, s (p_i - c) x e_ij] lambda_ij = 0``, that
-    maximise the least weight ``t`` (every edge carries at least ``t / K``
-    of the total, K active edges): forces deep inside their cones, every
-    finger pressing. Grasps without such a squeeze get the least net wrench
-    (L1, within ``1 / defaults.VALIDATE_LP_PENALTY``), then the largest
-    ``t``. The forces are ``f_i = sum_j lambda_ij e_ij`` scaled so that the
-    strongest finger's normal component is 1.
+    8 edges inscribed in the Coulomb cone the simulation uses; every edge
+    has unit normal component) with zero net wrench
+    ``sum_ij [e_ij, s (p_i - c) x e_ij] lambda_ij = 0`` (the internal forces
+    of grasp force optimisation), chosen by ``objective``:
 
-    The LP (7 + 3m rows, ``m K + 13 + 6m`` columns, :func:`_squeeze_lp`) is solved by
+    * ``"finger"`` (default, ``defaults.VALIDATE_SQUEEZE_OBJECTIVE``): every
+      finger's normal force at most 1 (its force limit), maximise ``t`` with
+      ``lambda_ij >= t / k`` on each of a contact's k edges: each finger's
+      force is ``t n_i`` plus a force inside its cone, so every finger
+      presses with at least ``t`` and has a friction margin of at least
+      ``mu t cos(pi / k)`` in every tangential direction -- the max-min
+      margin of grasp force optimisation (Kerr & Roth 1986; Buss, Hashimoto
+      & Moore 1996) against per-finger force limits. ``t`` is then the
+      weakest finger's guaranteed share of the strongest finger's force.
+    * ``"edge"`` (the objective before): unit total normal force
+      (``sum lambda = 1``), maximise the least weight ``t`` (every edge
+      carries at least ``t / K`` of the total, K active edges over all
+      fingers). Its optimum is a different point of the same balanced set:
+      normalised by the total, it can leave one finger far weaker than the
+      strongest (0.09-0.2 of it on the random box grasps of bench_validate).
+
+    Grasps without a balanced squeeze get the least net wrench (L1, within
+    ``1 / defaults.VALIDATE_LP_PENALTY``; ``"finger"``: with total normal
+    force >= 1), then the largest ``t``. The forces are
+    ``f_i = sum_j lambda_ij e_ij`` scaled so that the strongest finger's
+    normal component is 1.
+
+    The LP (:func:`_squeeze_lp`; ``"finger"``: 7 + 4m rows, ``m k + 14 + 7m``
+    columns; ``"edge"``: 7 + 3m rows, ``m k + 13 + 6m``) is solved by
     a batched interior-point method in JAX, float64 (on any device); tests
     check it against scipy's HiGHS.
 
@@ -458,6 +529,7 @@ def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
         (:func:`simulate`'s hand mode blocks nothing: a fixed-base finger's
         links carry what its joints cannot push.)
       batch_size: grasps per compiled call (default all).
+      objective: ``"finger"`` or ``"edge"`` (above, :data:`SQUEEZE_OBJECTIVES`).
 
     Returns:
       :class:`SqueezeForces`.
@@ -465,6 +537,8 @@ def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
     if cone != "mujoco" and (isinstance(cone, bool) or not isinstance(cone, (int, np.integer))
                              or cone < 3):
         raise ValueError(f"cone must be 'mujoco' or an int >= 3, got {cone!r}")
+    if objective not in SQUEEZE_OBJECTIVES:
+        raise ValueError(f"objective must be one of {SQUEEZE_OBJECTIVES}, got {objective!r}")
     if cone_fraction is None:
         cone_fraction = 1.0 if cone == "mujoco" else defaults.VALIDATE_LP_CONE_FRACTION
     cone = cone if cone == "mujoco" else int(cone)
@@ -500,7 +574,8 @@ def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
     bs = n if batch_size is None else max(1, min(int(batch_size), n))
     bs = max(8, 1 << (bs - 1).bit_length())
     kw = dict(cone=cone, iters=int(defaults.VALIDATE_LP_ITERATIONS),
-              stop=float(defaults.VALIDATE_LP_STOP), penalty=float(defaults.VALIDATE_LP_PENALTY))
+              stop=float(defaults.VALIDATE_LP_STOP), penalty=float(defaults.VALIDATE_LP_PENALTY),
+              objective=str(objective))
     outs = []
     with _float64():
         for lo in range(0, n, bs):
@@ -942,7 +1017,7 @@ def _as_hand_grasps(grasps, hand, mask):
 
 def _hand_initial_state(model, hand, settings, qpos, pos, quat, normals, mask, rng,
                         position_noise, *, points=None, squeeze_mode="balanced",
-                        batch_size=None):
+                        batch_size=None, squeeze_objective=SQUEEZE_OBJECTIVE):
     """Per-grasp ``mjx.Data`` fields, object rotations and squeeze (host), hand mode.
 
     The simulation world is the hand's MJCF world: the hand stays where its
@@ -1030,7 +1105,8 @@ def _hand_initial_state(model, hand, settings, qpos, pos, quat, normals, mask, r
     # 39 planned three-finger box grasps (33 have a contact normal more than
     # atan(mu) out of its finger's plane) and commanded in-plane forces up
     # to 3.9 mu f_n tangential, while such grasps hold in the simulation.
-    squeeze = _squeeze(contacts, normals, mask, settings, squeeze_mode, batch_size)
+    squeeze = _squeeze(contacts, normals, mask, settings, squeeze_mode, batch_size,
+                       objective=squeeze_objective)
     f_world = np.einsum("nij,nmj->nmi", rot, squeeze.forces)
     tau = np.einsum("nmd,nmdj->nj", np.where(mask[..., None], f_world, 0.0), jac)
     ctrl0 = np.zeros((n, model.nu))
@@ -1047,7 +1123,7 @@ def _lp_cone(sim_cone):
 
 
 def _squeeze(points, normals, mask, settings, mode, batch_size=None,
-             blocked=None) -> SqueezeForces:
+             blocked=None, objective=SQUEEZE_OBJECTIVE) -> SqueezeForces:
     """The squeeze of every grasp, unit strongest finger (object frame).
 
     ``blocked`` (N, m, 3, 3): directions each contact force cannot have (see
@@ -1060,7 +1136,7 @@ def _squeeze(points, normals, mask, settings, mode, batch_size=None,
     if mode == "balanced":
         return balanced_squeeze(points, normals, mu, mask=mask, center=center, torque_scale=ts,
                                 blocked=blocked, batch_size=batch_size,
-                                cone=_lp_cone(settings["cone"]))
+                                cone=_lp_cone(settings["cone"]), objective=objective)
     forces = np.where(mask[..., None], normals, 0.0)
     if blocked is not None:
         forces = forces - np.einsum("nmrd,nmr->nmd", blocked,
@@ -1213,7 +1289,7 @@ def _default_batch() -> int:
 
 def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optional[float] = None,
              fingertip_radius: Optional[float] = None, squeeze: float = SQUEEZE_RATIO,
-             squeeze_mode: str = "balanced",
+             squeeze_mode: str = "balanced", squeeze_objective: str = SQUEEZE_OBJECTIVE,
              disturbance: float = DISTURBANCE_RATIO, max_displacement: Optional[float] = None,
              max_rotation: float = MAX_ROTATION, squeeze_steps: int = SQUEEZE_STEPS,
              disturb_steps: int = DISTURB_STEPS, timestep: float = TIMESTEP,
@@ -1279,6 +1355,10 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
       squeeze_mode: ``"balanced"`` (forces in equilibrium,
         :func:`balanced_squeeze`) or ``"equal"`` (every finger ``F`` along
         its normal).
+      squeeze_objective: the balanced squeeze LP's objective,
+        ``"finger"`` (default: every finger's least normal force and friction
+        margin, against the strongest finger's force) or ``"edge"`` (the
+        least edge weight per unit total force); see :func:`balanced_squeeze`.
       disturbance: disturbance force, in object weights.
       max_displacement: success threshold on the centre-of-mass displacement
         (m); default :data:`MAX_DISPLACEMENT_REL` x the hull's largest extent.
@@ -1318,6 +1398,9 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
     max_rotation = _positive("max_rotation", max_rotation)
     if squeeze_mode not in SQUEEZE_MODES:
         raise ValueError(f"squeeze_mode must be one of {SQUEEZE_MODES}, got {squeeze_mode!r}")
+    if squeeze_objective not in SQUEEZE_OBJECTIVES:
+        raise ValueError(f"squeeze_objective must be one of {SQUEEZE_OBJECTIVES}, got "
+                         f"{squeeze_objective!r}")
     for name, v in (("squeeze_steps", squeeze_steps), ("disturb_steps", disturb_steps)):
         if int(v) != v or v < 1:
             raise ValueError(f"{name} must be a positive integer, got {v}")
@@ -1336,7 +1419,8 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
                                          timestep=timestep, iterations=iterations,
                                          ls_iterations=ls_iterations, condim=condim,
                                          cone=cone)
-        sq = _squeeze(points, normals, mask, settings, squeeze_mode, bs)
+        sq = _squeeze(points, normals, mask, settings, squeeze_mode, bs,
+                      objective=squeeze_objective)
         state = _initial_state(points, normals, mask, settings, rng, float(position_noise),
                                forces=sq.forces)
         rot_obj = np.broadcast_to(np.eye(3), (n, 3, 3))
@@ -1364,7 +1448,8 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
         state, rot_obj, sq = _hand_initial_state(mj_model, hand, settings, qpos, wpos, wquat,
                                                  normals, mask, rng, float(position_noise),
                                                  points=points, squeeze_mode=squeeze_mode,
-                                                 batch_size=bs)
+                                                 batch_size=bs,
+                                                 squeeze_objective=squeeze_objective)
         obj_name = HAND_OBJECT
     max_disp = (MAX_DISPLACEMENT_REL * settings["extent"] if max_displacement is None
                 else _positive("max_displacement", max_displacement))
@@ -1415,7 +1500,7 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
                     batch_size=bs, squeeze_mode=squeeze_mode,
                     reference="squeeze: initial pose; disturbance: squeezed pose")
     if squeeze_mode == "balanced":
-        settings.update(lp_cone=_lp_cone(settings["cone"]),
+        settings.update(lp_cone=_lp_cone(settings["cone"]), squeeze_objective=squeeze_objective,
                         lp_penalty=float(defaults.VALIDATE_LP_PENALTY),
                         balance_tol=float(defaults.VALIDATE_LP_BALANCE_TOL))
     if hand is None:
@@ -1449,6 +1534,10 @@ def protocol_lines(settings: dict) -> list:
                if s.get("lp_cone") == "mujoco" else
                f"balanced: zero net wrench, forces in {s.get('lp_cone')}-edge pyramids "
                f"inscribed in the friction cones (LP)")
+        how += {"finger": ", maximising every finger's least normal force and friction "
+                          "margin per unit of the strongest finger's",
+                "edge": ", maximising the least edge weight per unit total normal force"
+                }.get(s.get("squeeze_objective"), "")
     return [
         f"squeeze ({how}): strongest finger {float(s['squeeze_force']):.3g} N = "
         f"{float(s['squeeze_ratio']):g} x m g (mass {float(s['mass']):.3g} kg), "
