@@ -19,8 +19,12 @@
    and set and pooled per set: success rate by metric decile, Spearman of
    each metric with success and with minus the worst displacement, success
    of force-closure grasps (Q1 > 0) in the top Q1 decile, success of
-   non-force-closure grasps, the balanced fraction, and the equal squeeze's
-   success on the same grasps with ``--compare-equal``. Nothing here is
+   non-force-closure grasps, the balanced fraction, the equal squeeze's
+   success on the same grasps with ``--compare-equal``, and the balanced
+   squeeze's with the other LP objective (``--squeeze-objective``: "finger",
+   the default, or "edge", see ``gqjax.sim.validate.balanced_squeeze``) with
+   ``--compare-objective``; per grasp also the squeeze's weakest finger (per
+   unit of the strongest) and its total normal force (m g). Nothing here is
    tuned: the simulator is not fitted to the metric.
 2. **Throughput.** ``simulate`` end to end (model build, squeeze LP,
    transfer, MJX) on ``--throughput`` random box grasps in chunks of
@@ -190,6 +194,15 @@ def targets(q1, success):
         target_top_decile_fc=0.8, target_not_fc=0.05)
 
 
+def squeeze_loads(res, normals, settings):
+    """Per grasp: the weakest and the total squeeze normal force, in units
+    of the strongest finger's (the objective's effect) and of m g."""
+    fn = np.einsum("nmd,nmd->nm", res.squeeze_forces, normals)
+    top = np.maximum(fn.max(axis=1), 1e-300)
+    return dict(squeeze_weakest_finger=fn.min(axis=1) / top,
+                squeeze_total_normal_mg=fn.sum(axis=1) / settings["weight"])
+
+
 def summarize(per_grasp):
     """Report of one grasp set from its per-grasp arrays."""
     s = per_grasp["success"]
@@ -205,6 +218,12 @@ def summarize(per_grasp):
         rep["equal_squeeze_success_rate"] = float(np.mean(per_grasp["equal_success"]))
         if vals["q1"] is not None:
             rep["equal_squeeze"] = targets(vals["q1"], per_grasp["equal_success"])
+    if "other_objective_success" in per_grasp:
+        rep["other_objective_success_rate"] = float(np.mean(per_grasp["other_objective_success"]))
+        if vals["q1"] is not None:
+            rep["other_objective"] = targets(vals["q1"], per_grasp["other_objective_success"])
+            rep["other_objective"]["spearman_q1_success"] = spearman(
+                vals["q1"], per_grasp["other_objective_success"].astype(float))
     return rep
 
 
@@ -298,8 +317,18 @@ def main():
                     "(128; quick 16)")
     ap.add_argument("--hand-steps", type=int, default=None, help="(50; quick 20)")
     ap.add_argument("--squeeze-mode", default="balanced", choices=("balanced", "equal"))
+    ap.add_argument("--squeeze-objective", default=None, choices=("finger", "edge"),
+                    help="balanced squeeze LP objective (default the library's, "
+                         "defaults.VALIDATE_SQUEEZE_OBJECTIVE)")
+    ap.add_argument("--squeeze-ratio", type=float, default=None,
+                    help="strongest finger's squeeze force in object weights (default the "
+                         "library's, defaults.VALIDATE_SQUEEZE_RATIO; a sensitivity check, "
+                         "not the protocol)")
     ap.add_argument("--compare-equal", action="store_true",
                     help="also simulate the equal squeeze on the same grasps")
+    ap.add_argument("--compare-objective", action="store_true",
+                    help="also simulate the balanced squeeze with the other LP objective on "
+                         "the same grasps")
     ap.add_argument("--backend", default="mjx", choices=("mjx",),
                     help="simulator (MuJoCo MJX on JAX's default device)")
     ap.add_argument("--batch", type=int, default=None,
@@ -344,7 +373,14 @@ def main():
     objs, missing = load_objects(names)
     report, timings, per_set, skipped = {}, {}, {}, []
     settings_seen = {}
-    sim_kw = dict(friction=mu, squeeze_mode=args.squeeze_mode, batch_size=args.batch)
+    from gqjax import defaults
+
+    objective = args.squeeze_objective or defaults.VALIDATE_SQUEEZE_OBJECTIVE
+    other_objective = "edge" if objective == "finger" else "finger"
+    sim_kw = dict(friction=mu, squeeze_mode=args.squeeze_mode, batch_size=args.batch,
+                  squeeze_objective=objective)
+    if args.squeeze_ratio is not None:
+        sim_kw["squeeze"] = args.squeeze_ratio
 
     def late(frac):
         return time.perf_counter() - t_start > args.budget * frac
@@ -363,7 +399,7 @@ def main():
                                    sets=sets, grasps=n, plan_seeds=plan_seeds,
                                    plan_steps=plan_steps, hand_seeds=hand_seeds,
                                    hand_steps=hand_steps, throughput=tp, metrics=wanted,
-                                   repeats=repeats),
+                                   repeats=repeats, squeeze_objective=objective),
                        protocol={k: validate.protocol_lines(v) for k, v in settings_seen.items()},
                        pooled=pooled, report=report, throughput=throughput, breakdown=bd,
                        timings=timings, skipped=skipped, settings=settings_seen,
@@ -443,13 +479,22 @@ def main():
                       | (res_sim.squeeze_rotation >= st["max_rotation"]),
                       worst_displacement=np.max(res_sim.displacement, axis=1),
                       worst_rotation=np.max(res_sim.rotation, axis=1),
-                      squeeze_margin=res_sim.squeeze_margin)
+                      squeeze_margin=res_sim.squeeze_margin,
+                      **squeeze_loads(res_sim, nrm, st))
             if args.compare_equal:
                 other = "equal" if args.squeeze_mode == "balanced" else "balanced"
                 t0 = time.perf_counter()
                 eq = validate.simulate(mesh, grasps, hand=hand, **dict(sim_kw, squeeze_mode=other))
                 timings[key + f"/simulate_{other}_s"] = time.perf_counter() - t0
                 pg["equal_success"] = eq.success
+            if args.compare_objective and args.squeeze_mode == "balanced":
+                t0 = time.perf_counter()
+                ob = validate.simulate(mesh, grasps, hand=hand,
+                                       **dict(sim_kw, squeeze_objective=other_objective))
+                timings[key + f"/simulate_{other_objective}_s"] = time.perf_counter() - t0
+                pg["other_objective_success"] = ob.success
+                pg.update({"other_objective_" + k: v
+                           for k, v in squeeze_loads(ob, nrm, ob.settings).items()})
             t0 = time.perf_counter()
             vals, notes = metrics(mesh, pts, nrm, mu, wanted)
             timings[key + "/metrics_s"] = time.perf_counter() - t0
@@ -485,16 +530,19 @@ def main():
                          fmt(r.get("success_not_fc")),
                          *(fmt(mr[k]["spearman_success"]) if k in mr else "n/a"
                            for k in METRICS),
-                         fmt(r.get("equal_squeeze_success_rate"))])
+                         fmt(r.get("equal_squeeze_success_rate")),
+                         fmt((r.get("other_objective") or {}).get("success_top_decile_fc"))])
     for gset, r in pooled.items():
         mr = r["metrics"]
         rows.append(["ALL", gset, r["grasps"], fmt(r["success_rate"]), fmt(r["balanced"]),
                      fmt(r.get("fraction_fc")), fmt(r.get("success_top_decile_fc")),
                      fmt(r.get("success_not_fc")),
                      *(fmt(mr[k]["spearman_success"]) if k in mr else "n/a" for k in METRICS),
-                     fmt(r.get("equal_squeeze_success_rate"))])
+                     fmt(r.get("equal_squeeze_success_rate")),
+                     fmt((r.get("other_objective") or {}).get("success_top_decile_fc"))])
     print(common.table(rows, ["object", "set", "N", "success", "balanced", "FC", "top10% FC ok",
-                              "non-FC ok", "rho q1", "rho exact", "rho ows", "equal ok"]))
+                              "non-FC ok", "rho q1", "rho exact", "rho ows", "equal ok",
+                              f"{other_objective} top10% FC ok"]))
     if throughput and "skipped" not in throughput:
         print(f"\ndevice {env['device']}: {throughput['validations_per_s']:.1f} validations/s "
               f"({throughput['grasps']} box grasps in chunks of {throughput['batch_size']}, "
