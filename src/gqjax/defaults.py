@@ -683,9 +683,10 @@ VALIDATE_LP_PENALTY = 1e3
 # bench_validate --quick --compare-objective; box seeds 0 and 1, bottle): the
 # two optima differ by more than 0.02 in the weakest finger's normal force
 # (per unit of the strongest) on 21 of 117 balanced grasps, and no grasp's
-# outcome differs (320 grasps): the balanced force sets of those grasps
-# leave the weakest finger no larger friction-margined share (HiGHS), so the
-# objective was not what failed them.
+# outcome differs (320 grasps, and the 39 hand grasps); on the ten
+# top-decile box grasps (seed 0) the old optimum already has the new
+# optimal share t (to 0.001, HiGHS), so the objective was not what failed
+# them (README, "Physics validation").
 VALIDATE_SQUEEZE_OBJECTIVE = "finger"
 # Interior-point iterations (Mehrotra predictor-corrector, float64): the
 # problems (7 rows, 4m + 13 columns) converge to 1e-9 in 10-15 iterations;
