@@ -490,9 +490,11 @@ def balanced_squeeze(points, normals, friction, *, mask=None, center=None,
     * ``"edge"`` (the objective before): unit total normal force
       (``sum lambda = 1``), maximise the least weight ``t`` (every edge
       carries at least ``t / K`` of the total, K active edges over all
-      fingers). Its optimum is a different point of the same balanced set:
-      normalised by the total, it can leave one finger far weaker than the
-      strongest (0.09-0.2 of it on the random box grasps of bench_validate).
+      fingers). Normalised by the total rather than by the strongest
+      finger, its optimum can leave a finger weaker than ``"finger"``'s
+      does (0.10 of the strongest against ``t`` = 0.163 on the +-y box
+      grasp of tests/test_validate.py); on the random box grasps of
+      bench_validate the two optima nearly coincide.
 
     Grasps without a balanced squeeze get the least net wrench (L1, within
     ``1 / defaults.VALIDATE_LP_PENALTY``; ``"finger"``: with total normal
