@@ -333,7 +333,8 @@ def main():
                     help="simulator (MuJoCo MJX on JAX's default device)")
     ap.add_argument("--batch", type=int, default=None,
                     help="grasps per device chunk (simulate's batch_size; default the "
-                         "library's: 4096 on an accelerator, 256 on CPU)")
+                         "library's: 4096 on an accelerator, 32 on CPU, "
+                         "defaults.VALIDATE_BATCH_ACCELERATOR / _CPU)")
     ap.add_argument("--throughput", type=int, default=None,
                     help="random box grasps timed for validations/s, before the metric sets "
                          "(8192; quick 0 = --grasps of them; < 0 skips)")

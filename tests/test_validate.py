@@ -916,3 +916,21 @@ def test_hand_torques_from_balanced_forces(jaw):
     kp = np.asarray(settings["kp"])
     want = q + settings["squeeze_force"] * np.stack([-fw[:, 0, 1], fw[:, 1, 1]], axis=1) / kp
     np.testing.assert_allclose(state["ctrl"], want, atol=1e-9)
+
+
+def test_hull_slivers_are_welded_before_mujoco():
+    # A box hull with near-duplicate corners (1e-8 of the extent apart), as
+    # scanned meshes have: its slivers gave MJX zero-length face normals.
+    import trimesh
+
+    from gqjax.sim import validate as V
+
+    box = trimesh.creation.box(extents=(0.05, 0.05, 0.08))
+    v = np.asarray(box.vertices)
+    jitter = v[:3] + 1e-9 * np.array([[1.0, -2.0, 0.5], [0.3, 1.0, -1.0], [-1.0, 0.2, 1.0]])
+    noisy = trimesh.convex.convex_hull(np.concatenate([v, jitter]))
+    assert noisy.area_faces.min() < 1e-9 * noisy.extents.max() ** 2
+    _, hull, extent, _, mass = V._object_of(noisy, 0.5, None)
+    assert len(hull.vertices) == 8 and hull.is_watertight
+    assert hull.area_faces.min() > 0.1 * extent ** 2
+    assert abs(hull.volume - box.volume) <= 1e-6 * box.volume

@@ -645,6 +645,11 @@ VALIDATE_CONE = "elliptic"
 # this many hull extents away.
 VALIDATE_DENSITY = 1000.0
 VALIDATE_PARK_DISTANCE_REL = 10.0
+# The simulated hull's vertices closer than this fraction of its extent are
+# welded before MuJoCo sees it: a scanned can's hull had 17 slivers (edges
+# ~1e-7 of the extent) whose zero-length face normals made every MJX run on
+# it non-finite.  Far above float rounding, far below any contact feature.
+VALIDATE_HULL_WELD_REL = 1e-5
 # Balanced squeeze (gqjax.sim.validate.balanced_squeeze): contact forces are
 # non-negative combinations of cone edges inside the simulated cone.  With
 # the Coulomb (elliptic) cone of VALIDATE_CONE: k = 8 edges inscribed in the
@@ -715,11 +720,6 @@ VALIDATE_BATCH_CPU = 32
 # run (18 runs x 250 steps) went from 0.2 s to 0.45 s; larger chunks run
 # long enough for the optimised program to pay back.
 VALIDATE_CPU_FAST_COMPILE_MAX = 16
-# Relative singular-value floor of a fingertip Jacobian's rank.  Unused since
-# the hand mode stopped keeping the squeeze out of null(J^T) (the links carry
-# forces there, gqjax.sim.validate._hand_initial_state); kept for code that
-# imports it.
-VALIDATE_JACOBIAN_RANK_RTOL = 1e-6
 
 
 # --- Contact planner: bundle trust-region ascent (gqjax.plan.ascent) ---------

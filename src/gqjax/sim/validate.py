@@ -703,9 +703,32 @@ def _object_of(mesh, friction, mass):
     extent = float(np.max(hull.extents))
     if not np.isfinite(extent) or extent <= 0:
         raise ValueError("mesh has a degenerate convex hull")
+    hull = _welded_hull(hull, defaults.VALIDATE_HULL_WELD_REL * extent)
     mu = _positive("friction", friction)
     mass = float(hull.volume * DENSITY) if mass is None else _positive("mass", mass)
     return tm, hull, extent, mu, mass
+
+
+def _welded_hull(hull, radius: float):
+    """The convex hull again after welding vertices closer than ``radius``.
+
+    MuJoCo builds its collision polytope from the hull's vertices; clusters
+    of nearly coincident vertices leave sliver faces whose normals MJX
+    cannot normalise.  Each cluster keeps its first vertex (scipy's KD-tree
+    finds the pairs).
+    """
+    import scipy.spatial
+    import trimesh
+
+    v = np.asarray(hull.vertices, np.float64)
+    pairs = scipy.spatial.cKDTree(v).query_pairs(radius, output_type="ndarray")
+    if not len(pairs):
+        return hull
+    drop = np.zeros(len(v), bool)
+    for i, j in sorted(map(tuple, np.sort(pairs, axis=1))):
+        if not drop[i]:
+            drop[j] = True
+    return trimesh.convex.convex_hull(v[~drop])
 
 
 def build_model(mesh, num_contacts: int, *, friction: float, mass: Optional[float] = None,
