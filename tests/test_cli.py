@@ -536,3 +536,6 @@ def test_validate_states_protocol_and_writes_results(tmp_path, capsys, monkeypat
     assert sim["squeeze_mode"] == "balanced" and len(sim["protocol"]) == 4
     rc = cli.main(["validate", "box", str(g), "--squeeze-mode", "equal", "--quiet"])
     assert rc == 0 and "equal: every finger along its normal" in capsys.readouterr().out
+    assert "friction margin per unit of the strongest" in text       # the default objective
+    rc = cli.main(["validate", "box", str(g), "--squeeze-objective", "edge", "--quiet"])
+    assert rc == 0 and "least edge weight per unit total" in capsys.readouterr().out

@@ -882,7 +882,8 @@ def cmd_validate(args) -> int:
     with Progress(int(valid.sum()), "MJX simulation (the first chunk compiles)",
                   not args.quiet) as bar:
         res = sim.simulate(mesh, (gs.points[valid], gs.normals[valid]), friction=friction,
-                       mask=mask[valid], squeeze_mode=args.squeeze_mode, batch_size=args.batch,
+                       mask=mask[valid], squeeze_mode=args.squeeze_mode,
+                       squeeze_objective=args.squeeze_objective, batch_size=args.batch,
                        progress=bar)
     dt = time.perf_counter() - t0
 
@@ -1231,6 +1232,12 @@ def build_parser() -> argparse.ArgumentParser:
                    default="balanced",
                    help="balanced: contact forces in equilibrium for the grasp (an LP per "
                         "grasp); equal: every finger the same force along its normal")
+    p.add_argument("--squeeze-objective", dest="squeeze_objective", choices=["finger", "edge"],
+                   default="finger",
+                   help="the balanced squeeze's LP objective: finger: the largest least "
+                        "finger share under each finger's force limit (max-min friction "
+                        "margin); edge: the largest least cone-edge weight per unit total "
+                        "force (the objective before)")
     p.add_argument("--batch", type=_positive_int,
                    help="grasps per simulated chunk (default: 4096 on a GPU, 32 on CPU)")
     p.add_argument("--out", help="write the grasps with simulation results")
