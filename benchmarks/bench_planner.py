@@ -118,39 +118,47 @@ def random_search(pm, model, pen, m, batch, seconds, seed):
     # Committed like the planner's arguments, so the planner's compiled
     # screening program serves (see gqjax.plan.contact_planner.commit).
     surf, model, pen = CP.commit((pm.surface, model, pen))
-    vals, pts, n, n_fc = [], [], 0, 0
+    vals, pts, nrms, fs, n, n_fc = [], [], [], [], 0, 0
     t0 = time.perf_counter()
-    trace_t, trace_best, best = [], [], -np.inf
+    trace_t, trace_best, best, best_feas = [], [], -np.inf, -np.inf
     while True:
         key, sub = jax.random.split(key)
-        _, v, feas, p, _, _ = ascent.screen(surf, model, pen, CP.commit(sub), n=batch, m=m,
-                                            config=None)
+        _, v, feas, p, nr, _ = ascent.screen(surf, model, pen, CP.commit(sub), n=batch, m=m,
+                                             config=None)
         v = np.asarray(v, np.float64)
         v = np.where(np.isfinite(v), v, -np.inf)
+        feas = np.asarray(feas, bool)
         n += len(v)
         n_fc += int((v > 0).sum())
         # keep the best RANDOM_KEEP so far
         vals.append(v)
         pts.append(np.asarray(p))
+        nrms.append(np.asarray(nr))
+        fs.append(feas)
         if sum(len(a) for a in vals) > 2 * RANDOM_KEEP:
-            V, P = np.concatenate(vals), np.concatenate(pts)
+            V, P, N, Fe = (np.concatenate(a) for a in (vals, pts, nrms, fs))
             o = np.argsort(-V, kind="stable")[:RANDOM_KEEP]
-            vals, pts = [V[o]], [P[o]]
+            vals, pts, nrms, fs = [V[o]], [P[o]], [N[o]], [Fe[o]]
         best = max(best, float(v.max()))
+        best_feas = max(best_feas, float(np.max(np.where(feas, v, -np.inf))))
         el = time.perf_counter() - t0
         trace_t.append(el)
         trace_best.append(best)
         if el >= seconds:
             break
-    V, P = np.concatenate(vals), np.concatenate(pts)
+    V, P, N, Fe = (np.concatenate(a) for a in (vals, pts, nrms, fs))
     o = np.argsort(-V, kind="stable")[:RANDOM_KEEP]
-    V, P = V[o], P[o]
+    V, P, N, Fe = V[o], P[o], N[o], Fe[o]
     t1 = time.perf_counter()
     keep = distinct_grasps(P, CP.DISTINCT_TOL_REL * pm.size, mask=V > 0)
     dedup = time.perf_counter() - t1
-    return {"values": V[keep], "evaluated": n, "force_closure": n_fc, "time_s": trace_t[-1],
+    # "values" (the benchmark's random reference) ignore the planner's
+    # minimum-separation constraint; "best_feasible" respects it.
+    return {"values": V[keep], "points": P[keep], "normals": N[keep], "feasible": Fe[keep],
+            "evaluated": n,
+            "force_closure": n_fc, "time_s": trace_t[-1],
             "fc_rate": n_fc / n, "dedup_s": dedup, "distinct_fc": int(len(keep)),
-            "distinct_capped": bool(len(V) >= RANDOM_KEEP),
+            "distinct_capped": bool(len(V) >= RANDOM_KEEP), "best_feasible": best_feas,
             "trace_t": trace_t, "trace_best": trace_best}
 
 
@@ -272,15 +280,8 @@ def run_setup(name, pm, m, cone, args, plan_kw, seed):
     model = gqjax.GraspModel.for_mesh(pm.mesh, friction=args.friction, cone=cone,
                                       center=tuple(pm.center))
     amodel = ascent.resolve_ascent_model(model, "auto")
-    dt = pm.dtype
     size = pm.size
-    pen = CP.Penalties(offset=jnp.asarray(defaults.PLAN_OFFSET_REL * size, dt),
-                       min_separation=jnp.asarray(CP.MIN_SEPARATION_REL * size, dt),
-                       separation_weight=jnp.asarray(1.0, dt),
-                       spheres=jnp.zeros((1, 4), dt), boxes=jnp.zeros((1, 2, 3), dt),
-                       forbidden_weight=jnp.asarray(10.0, dt), size=pm.surface.size)
-    local = local_surface.local_faces(pm, defaults.PLAN_LOCAL_FACES,
-                                      offset=defaults.PLAN_OFFSET_REL * size)
+    pen, local = _penalties(pm)
     S = args.seeds
     row = {"mesh": name, "faces": int(len(pm.mesh.faces)), "size_m": size, "contacts": m,
            "cone": cone, "ascent_cone": amodel.cone}
@@ -381,10 +382,227 @@ def print_table(rows, params):
               f"{f(s.get('best'))} {f(s.get('median'))}")
 
 
+# ---------------------------------------------------------------------------
+# Ceiling (--ceiling): how high Q goes at all, per object and setup
+# ---------------------------------------------------------------------------
+
+def _penalties(pm):
+    """The planner's default penalties and local faces for ``pm`` (as plan_contacts)."""
+    dt, size = pm.dtype, pm.size
+    pen = CP.Penalties(offset=jnp.asarray(defaults.PLAN_OFFSET_REL * size, dt),
+                       min_separation=jnp.asarray(CP.MIN_SEPARATION_REL * size, dt),
+                       separation_weight=jnp.asarray(1.0, dt),
+                       spheres=jnp.zeros((1, 4), dt), boxes=jnp.zeros((1, 2, 3), dt),
+                       forbidden_weight=jnp.asarray(10.0, dt), size=pm.surface.size)
+    local = local_surface.local_faces(pm, defaults.PLAN_LOCAL_FACES,
+                                      offset=defaults.PLAN_OFFSET_REL * size)
+    return pen, local
+
+
+def _best_feasible(res):
+    """(certified Q, points, normals) of the best feasible row of a PlanResult."""
+    v = np.where(np.asarray(res.feasible, bool), np.asarray(res.quality.value, np.float64),
+                 -np.inf)
+    if not len(v) or not np.isfinite(v.max()):
+        return None, None, None
+    i = int(np.argmax(v))
+    return float(v[i]), np.asarray(res.points[i]), np.asarray(res.normals[i])
+
+
+def _trace_at(res, fractions=(0.1, 0.25, 0.5, 1.0)):
+    """Best ascent-model value seen by the given fractions of the run's time."""
+    t = np.asarray(res.history["time"])
+    t = t - t[0]
+    b = np.asarray(res.history["best_so_far"], np.float64)
+    out = {}
+    for f in fractions:
+        i = int(np.searchsorted(t, f * t[-1], side="right")) - 1
+        out[str(f)] = float(b[max(i, 0)])
+    return out
+
+
+def ceiling_setup(name, pm, m, cone, args, seed):
+    """Estimate of the best Q reachable on one object and setup.
+
+    With T = ``args.time`` (the benchmark's equal-time budget) and
+    C = ``args.ceiling_factor`` x T:
+
+    * ``random_equal_time``: random surface grasps for T seconds under the
+      caller's model (the benchmark's reference, ``random_best``);
+    * ``planner_long``: ``plan_contacts`` (defaults) for C/2 seconds;
+    * ``random_refine``: random grasps scored by the ascent model for C/4
+      seconds, the best ``seeds`` distinct ones ascended by ``plan_contacts``
+      (``init_points``) for C/4 more; the pool's own best grasps certified
+      under the caller's model count too.
+
+    The ceiling is the best certified, feasible (minimum separation kept)
+    Q of all of them; its contacts and a re-certification are recorded.
+    """
+    model = gqjax.GraspModel.for_mesh(pm.mesh, friction=args.friction, cone=cone,
+                                      center=tuple(pm.center))
+    amodel = ascent.resolve_ascent_model(model, "auto")
+    amodel = CP.resolve_model(amodel, pm)
+    pen, local = _penalties(pm)
+    S, T = args.seeds, float(args.time)
+    C = float(args.ceiling_factor) * T
+    nr = args.num_results
+    row = {"mesh": name, "faces": int(len(pm.mesh.faces)), "size_m": pm.size, "contacts": m,
+           "cone": cone, "ascent_cone": amodel.cone, "equal_time_s": T, "ceiling_budget_s": C}
+    t_c = time.perf_counter()
+    plan_contacts(pm, m, model, num_seeds=S, steps=2, key=seed, local_faces=local,
+                  num_results=nr)
+    random_search(pm, model, pen, m, args.random_batch, 0.0, seed)
+    if amodel.cone != model.cone:
+        random_search(pm, amodel, pen, m, args.random_batch, 0.0, seed)
+    row["compile_s"] = time.perf_counter() - t_c
+    found = []                                   # (Q, method, points)
+
+    # -- the benchmark's reference: random for T --------------------------------
+    rnd = random_search(pm, model, pen, m, args.random_batch, T, seed + 2)
+    rb = float(rnd["values"][0]) if len(rnd["values"]) else None
+    row["random_equal_time"] = {"best": rb, "best_feasible": rnd["best_feasible"],
+                                "evaluated": rnd["evaluated"], "time_s": rnd["time_s"]}
+    if np.isfinite(rnd["best_feasible"]):
+        i = int(np.argmax(np.where(rnd["feasible"], rnd["values"], -np.inf)))
+        found.append((float(rnd["values"][i]), "random_equal_time", rnd["points"][i],
+                      rnd["normals"][i]))
+
+    # -- planner for C/2 ----------------------------------------------------------
+    res = plan_contacts(pm, m, model, num_seeds=S, steps=10 ** 7, key=seed + 11,
+                        time_budget=C / 2, local_faces=local, num_results=nr)
+    q, pts, nrm = _best_feasible(res)
+    row["planner_long"] = {"best": q, "time_s": res.wall_time,
+                           "evaluations": res.info["evaluations"], "runs": res.info["runs"],
+                           "ascent_best_so_far_at_time_fraction": _trace_at(res)}
+    if q is not None:
+        found.append((q, "planner_long", pts, nrm))
+
+    # -- random pool for C/4 (ascent model), then refine its best for C/4 -----------
+    pool = random_search(pm, amodel, pen, m, args.random_batch, C / 4, seed + 12)
+    okp = np.nonzero(pool["feasible"])[0][:S]
+    row["random_pool"] = {"evaluated": pool["evaluated"], "time_s": pool["time_s"],
+                          "distinct_fc": pool["distinct_fc"],
+                          "best_ascent_model": float(pool["values"][okp[0]]) if len(okp) else None}
+    if len(okp):
+        cq = ascent.certify(pool["points"][okp], pool["normals"][okp], model, None, 2 * nr)
+        cv = np.where(np.isfinite(cq.value), np.asarray(cq.value, np.float64), -np.inf)
+        j = int(np.argmax(cv))
+        row["random_pool"]["best_certified"] = float(cv[j])
+        found.append((float(cv[j]), "random_pool", pool["points"][okp[j]],
+                      pool["normals"][okp[j]]))
+        init = pool["points"][okp]
+        if len(init) < S:
+            init = np.concatenate([init, init[np.arange(S - len(init)) % len(init)]])
+        ref = plan_contacts(pm, m, model, num_seeds=S, steps=10 ** 7, key=seed + 13,
+                            time_budget=C / 4, local_faces=local, num_results=nr,
+                            init_points=init)
+        q, pts, nrm = _best_feasible(ref)
+        row["random_refine"] = {"best": q, "time_s": ref.wall_time,
+                                "evaluations": ref.info["evaluations"], "runs": ref.info["runs"]}
+        if q is not None:
+            found.append((q, "random_refine", pts, nrm))
+
+    # -- the ceiling ---------------------------------------------------------------
+    if found:
+        qb, how, pb, nb = max(found, key=lambda f: f[0])
+        # Re-certified at the recorded contacts and normals.
+        rq = ascent.certify(np.asarray(pb)[None], np.asarray(nb)[None], model, None, 2 * nr)
+        row["ceiling"] = {"value": qb, "method": how,
+                          "points": np.asarray(pb, np.float64).tolist(),
+                          "normals": np.asarray(nb, np.float64).tolist(),
+                          "recertified": float(np.asarray(rq.value)[0])}
+        row["ceiling_over_random_best"] = _ratio(qb, rb)
+        row["target_1.5x_reachable"] = bool(rb is not None and rb > 0 and qb >= 1.5 * rb)
+    return row
+
+
+def ceiling_main(argv):
+    ap = argparse.ArgumentParser(description="ceiling of Q per object and setup (--ceiling)")
+    ap.add_argument("--ceiling", action="store_true")
+    ap.add_argument("--meshes", default=None)
+    ap.add_argument("--setups", default="3:8,4:8,3:exact,4:exact")
+    ap.add_argument("--friction", type=float, default=0.5)
+    ap.add_argument("--seeds", type=int, default=64)
+    ap.add_argument("--time", type=float, default=5.0,
+                    help="the benchmark's equal-time budget T (random reference)")
+    ap.add_argument("--ceiling-factor", type=float, default=10.0,
+                    help="ceiling budget C = factor x T per object and setup")
+    ap.add_argument("--num-results", type=int, default=None)
+    ap.add_argument("--random-batch", type=int, default=None)
+    ap.add_argument("--name", default="planner_ceiling")
+    args = ap.parse_args(argv)
+    t_start = time.perf_counter()
+    have_shared = (SHARED / "meshes").is_dir()
+    names = (args.meshes.split(",") if args.meshes else
+             ["blob"] + (list(REAL_MESHES) if have_shared else []) + list(BUILTIN))
+    setups = [(int(a), "exact" if b == "exact" else int(b))
+              for a, b in (s.split(":") for s in args.setups.split(","))]
+    args.num_results = args.num_results or 4 * args.seeds
+    args.random_batch = args.random_batch or defaults.PLAN_SCREEN * args.seeds
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        raw = {n: load_object(n) for n in names}
+        pre0 = {n: surface_lib.prepare_surface(raw[n]) for n in names}
+        F = max(len(p.face_index) for p in pre0.values())
+        F_pad = int(np.ceil(F / 256) * 256)
+        prepared = {n: surface_lib.prepare_surface(raw[n], pad_faces_to=F_pad) for n in names}
+    env = environment()
+    params = {"device": env["device"], "dtype": str(prepared[names[0]].dtype),
+              "friction": args.friction, "seeds": args.seeds, "equal_time_s": args.time,
+              "ceiling_factor": args.ceiling_factor,
+              "ceiling_budget_s": args.ceiling_factor * args.time,
+              "num_results": args.num_results, "random_batch": args.random_batch,
+              "setups": [f"{a}:{b}" for a, b in setups], "norm": "l1",
+              "torque_scale": "radius (1 / size about the centre of mass)",
+              "distinct_tol_rel": defaults.DISTINCT_TOL_REL, "faces_padded_to": F_pad,
+              "min_separation_rel": CP.MIN_SEPARATION_REL,
+              "planner": {k: getattr(defaults, k) for k in dir(defaults)
+                          if k.startswith("PLAN_") and k != "PLAN_BYTES_PER_SEED"}}
+    print(f"{env['device']}: ceiling of {len(names)} objects x {len(setups)} setups, "
+          f"T {args.time} s, C {args.ceiling_factor * args.time} s", flush=True)
+    rows = []
+
+    def result(partial):
+        return {"benchmark": "bench_planner", "mode": "ceiling", "environment": env,
+                "params": params, "results": rows, "partial": partial,
+                "loadavg_end": _loadavg(), "total_wall_s": time.perf_counter() - t_start,
+                "command": " ".join([Path(sys.argv[0]).name] + list(argv))}
+
+    load0 = _loadavg()
+    params["loadavg_start"] = load0
+    for i, n in enumerate(names):
+        for j, (m, cone) in enumerate(setups):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                row = ceiling_setup(n, prepared[n], m, cone, args, seed=1000 * i + 10 * j)
+            row["loadavg"] = _loadavg()
+            rows.append(row)
+            write_result(args.name, result(True))
+            c = row.get("ceiling", {})
+            print(f"  {n} m={m} {cone}: random(T) {row['random_equal_time']['best']} | "
+                  f"planner(C/2) {row['planner_long']['best']} | refine "
+                  f"{row.get('random_refine', {}).get('best')} | ceiling {c.get('value')} "
+                  f"({c.get('method')}) = {row.get('ceiling_over_random_best')} x random "
+                  f"({time.perf_counter() - t_start:.0f} s)", flush=True)
+    res = result(False)
+    js = write_result(args.name, res)
+    print(f"wrote {js}; total {res['total_wall_s']:.1f} s")
+    return res
+
+
+def _loadavg():
+    try:
+        return Path("/proc/loadavg").read_text().split()[:3]
+    except OSError:
+        return None
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     if "--no-contacts" in argv:
         return hand_main(argv)
+    if "--ceiling" in argv:
+        return ceiling_main(argv)
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="CPU run: blob, 3 contacts, exact and k=8")
     ap.add_argument("--gpu", action="store_true",
@@ -412,8 +630,13 @@ def main(argv=None):
                     help="also run the planner without elite restarts on the first object "
                          "and setup (distinct grasps/s); on by default with --gpu")
     ap.add_argument("--name", default=None, help="result name (default planner[_quick|_gpu])")
+    ap.add_argument("--plan-kw", default="{}",
+                    help='JSON dict of extra plan_contacts arguments for the planner run, '
+                         'e.g. \'{"screen": 16}\' (recorded in params)')
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
+    import json
+    plan_kw = json.loads(args.plan_kw)
 
     have_shared = (SHARED / "meshes").is_dir()
     if args.gpu:
@@ -464,7 +687,7 @@ def main(argv=None):
     def result(rows, skipped, partial=False):
         return {"benchmark": "bench_planner", "mode": tag.strip("_") or "full",
                 "environment": env, "params": params, "results": rows,
-                "skipped_for_budget": skipped, "partial": partial,
+                "skipped_for_budget": skipped, "partial": partial, "loadavg_end": _loadavg(),
                 "total_wall_s": time.perf_counter() - t_start,
                 "command": " ".join([Path(sys.argv[0]).name] + sys.argv[1:])}
 
@@ -478,7 +701,7 @@ def main(argv=None):
               "planner": {k: getattr(defaults, k) for k in dir(defaults)
                           if k.startswith("PLAN_") and k != "PLAN_BYTES_PER_SEED"},
               "adam": not args.no_adam, "anneal": not args.no_anneal,
-              "budget_s": args.budget}
+              "budget_s": args.budget, "plan_kw": plan_kw, "loadavg_start": _loadavg()}
     rows, skipped, cost = [], [], []
     for i, n in enumerate(names):
         for j, (m, cone) in enumerate(setups):
@@ -496,7 +719,9 @@ def main(argv=None):
             t_row = time.perf_counter()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)
-                row = run_setup(n, prepared[n], m, cone, args, {}, seed=1000 * i + 10 * j)
+                row = run_setup(n, prepared[n], m, cone, args, plan_kw,
+                                seed=1000 * i + 10 * j)
+            row["loadavg"] = _loadavg()
             cost.append(time.perf_counter() - t_row - row["compile_s"])
             rows.append(row)
             # Written after every row, so a run cut short keeps what it did.

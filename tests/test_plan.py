@@ -433,3 +433,35 @@ def test_hand_objective_gradient_matches_finite_differences(hand_planned):
     an = sum(np.einsum("ki,i->k", np.asarray(vv), -np.asarray(gg[0]))
              for vv, gg in zip(dirs, g))
     np.testing.assert_allclose(an, fd, rtol=1e-4, atol=1e-6 * np.abs(fd).max())
+
+
+def test_ceiling_mode_reports_the_best_certified_feasible_grasp(obj):
+    # benchmarks/bench_planner.py --ceiling, one object and setup at toy
+    # budgets (same shapes as the planner calls above: 8 seeds, 3 contacts,
+    # 8-edge cones, 8 results).
+    import argparse
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks import bench_planner as BP
+
+    pm, _ = obj
+    args = argparse.Namespace(friction=0.5, seeds=SEEDS, time=0.3, ceiling_factor=2.0,
+                              num_results=SEEDS, random_batch=defaults.PLAN_SCREEN * SEEDS)
+    row = BP.ceiling_setup("open_cylinder", pm, 3, 8, args, seed=0)
+    c = row["ceiling"]
+    bests = [row["planner_long"]["best"], row["random_refine"]["best"],
+             row["random_pool"]["best_certified"]]
+    assert c["value"] == max(b for b in bests + [c["value"]] if b is not None)
+    assert c["value"] >= max(b for b in bests if b is not None)
+    assert c["value"] > 0
+    # The recorded grasp: on the surface, separated, and certified at that Q.
+    p = np.asarray(c["points"])
+    assert _brute_distance(pm.mesh, p).max() < 1e-6 * pm.size
+    d = [np.linalg.norm(p[i] - p[j]) for i in range(3) for j in range(i + 1, 3)]
+    assert min(d) >= (1 - defaults.FEASIBILITY_SLACK_REL) * CP.MIN_SEPARATION_REL * pm.size
+    assert c["recertified"] == pytest.approx(c["value"], rel=1e-6)
+    rb = row["random_equal_time"]["best"]
+    assert row["ceiling_over_random_best"] == pytest.approx(c["value"] / rb)
+    assert row["target_1.5x_reachable"] == (c["value"] >= 1.5 * rb)
