@@ -465,3 +465,28 @@ def test_ceiling_mode_reports_the_best_certified_feasible_grasp(obj):
     rb = row["random_equal_time"]["best"]
     assert row["ceiling_over_random_best"] == pytest.approx(c["value"] / rb)
     assert row["target_1.5x_reachable"] == (c["value"] >= 1.5 * rb)
+
+
+def test_pool_starts_from_the_best_distinct_screened_grasps(obj):
+    # pool=16: the 8 seeds are the best distinct of 16 x 8 screened grasps
+    # (steps=0: the result is those seeds, certified), against the default
+    # seeds (best of PLAN_SCREEN = 4 grasps each) of the same key.
+    pm, model = obj
+    r0 = plan_contacts(pm, 3, model, num_seeds=SEEDS, steps=0, key=1)
+    r1 = plan_contacts(pm, 3, model, num_seeds=SEEDS, steps=0, key=1, pool=16)
+    assert r1.info["screen_evaluations"] >= 16 * SEEDS
+    assert r0.info["screen_evaluations"] == defaults.PLAN_SCREEN * SEEDS
+    q0, q1 = r0.history["quality"][0], r1.history["quality"][0]
+    assert np.median(q1) > np.median(q0)
+    assert np.min(q1) > 0                            # top 6% of 128 draws: force closure
+    p = np.asarray(r1.points)
+    assert len(p) == SEEDS                           # all distinct, all returned
+    tol = r1.info["distinct_tol"]
+    for i in range(1, len(p)):
+        assert grasp_distance(p[i], p[:i]).min() > tol
+    # Its screening counts against the time budget: with a tiny budget the
+    # pooled call stops after its first step, the default one after two.
+    a = plan_contacts(pm, 3, model, num_seeds=SEEDS, steps=50, key=1, time_budget=1e-9)
+    b = plan_contacts(pm, 3, model, num_seeds=SEEDS, steps=50, key=1, time_budget=1e-9, pool=16)
+    assert a.info["steps_run"] == 2 and b.info["steps_run"] == 1
+    assert b.info["pool_s"] > 0 and a.info["pool_s"] == 0

@@ -762,6 +762,11 @@ PLAN_MIN_NORM_ITERS = 16
 # Fresh seeds are the best (by the ascent objective) of PLAN_SCREEN random
 # area-weighted grasps each.
 PLAN_SCREEN = 4
+# Initial pool: 0 starts from screened seeds as above; N > 0 first screens
+# N x seeds random grasps (batched, value only, charged to the time budget)
+# and starts from the best distinct ones, later fresh restarts taking the
+# pool's next best first (gqjax.plan.ascent.RestartSource.prefill).
+PLAN_POOL = 0
 # Restarts: this fraction starts from a perturbed elite (a grasp among the
 # best PLAN_ELITE_TOP_FRACTION of the runs finished or under way), the rest
 # from fresh screened seeds.  The perturbation is a tangent Gaussian of

@@ -321,7 +321,8 @@ class RestartSource:
                  reach, key, config, size, rng):
         self.surface, self.model, self.pen, self.config = surface, model, pen, config
         self.m, self.S = m, S
-        self.n_pool = max(int(screen_factor), 1) * S
+        self.factor = max(int(screen_factor), 1)
+        self.n_pool = self.factor * S
         self.keep = S
         self.elite_fraction = float(elite_fraction)
         self.sigma = float(sigma) * size
@@ -342,6 +343,38 @@ class RestartSource:
         best = np.argsort(-np.where(np.isfinite(J), J, -np.inf), kind="stable")[:self.keep]
         self.queue_x = np.concatenate([self.queue_x, np.asarray(pts, np.float64)[best]])
         self.queue_f = np.concatenate([self.queue_f, np.asarray(faces)[best]])
+
+    def prefill(self, n, first, tol):
+        """Screen about ``n`` random grasps up front; return the best ``first``.
+
+        The grasps are drawn in batches of the screening program (so nothing
+        new compiles); the best distinct ones (``tol``, the distinct-grasp
+        rule), at most ``n // screen_factor`` of them, best first, are
+        queued ahead of later screened seeds, and the first ``first`` are
+        returned (the initial seeds).  Fresh restarts then take the next
+        best of the pool before newly screened seeds.
+        """
+        from gqjax.plan import contact_planner as CP
+
+        Js, Xs, Fs = [], [], []
+        done = 0
+        while done < n:
+            self.key, sub = jax.random.split(self.key)
+            J, _, _, pts, _, faces = screen(self.surface, self.model, self.pen, sub,
+                                            n=self.n_pool, m=self.m, config=self.config)
+            self.evaluations += self.n_pool
+            done += self.n_pool
+            J = np.asarray(J, np.float64)
+            Js.append(np.where(np.isfinite(J), J, -np.inf))
+            Xs.append(np.asarray(pts, np.float64))
+            Fs.append(np.asarray(faces))
+        J, X, F = np.concatenate(Js), np.concatenate(Xs), np.concatenate(Fs)
+        k = max(done // self.factor, int(first))
+        top = np.argsort(-J, kind="stable")[:4 * k]
+        keep = top[CP.distinct_grasps(X[top], tol)][:k]
+        self.queue_x = np.concatenate([X[keep], self.queue_x])
+        self.queue_f = np.concatenate([F[keep], self.queue_f])
+        return self.fresh(int(first))
 
     def fresh(self, n):
         while len(self.queue_x) < n:
@@ -389,8 +422,14 @@ class RestartSource:
 
 
 def run(prepared, m, model, pen, *, num_seeds, steps, key, config, time_budget, restarts,
-        screen_factor, elite_fraction, elite_sigma, local, progress, init_points, t0):
-    """The ascent loop.  Returns ``(candidates dict, history dict, stats dict)``."""
+        screen_factor, elite_fraction, elite_sigma, local, progress, init_points, t0, pool=0):
+    """The ascent loop.  Returns ``(candidates dict, history dict, stats dict)``.
+
+    ``pool`` > 0 (and no ``init_points``): the initial seeds are the best
+    distinct of ``pool x num_seeds`` random grasps screened up front
+    (:meth:`RestartSource.prefill`); that screening's wall time counts
+    against ``time_budget``.
+    """
     from gqjax.plan import contact_planner as CP
 
     surf = prepared.surface
@@ -409,7 +448,12 @@ def run(prepared, m, model, pen, *, num_seeds, steps, key, config, time_budget, 
                         reach=np.asarray(local.reach, np.float64),
                         key=jax.random.PRNGKey(seed + 1), config=config, size=size, rng=rng)
     state = commit(empty_state(S, m, dt, defaults.PLAN_BUNDLE))
-    if init_points is not None:
+    t_pool = 0.0
+    if init_points is None and pool and int(pool) > 0:
+        tp = time.perf_counter()
+        rx, rf = src.prefill(int(pool) * S, S, defaults.DISTINCT_TOL_REL * size)
+        t_pool = time.perf_counter() - tp
+    elif init_points is not None:
         x0 = np.asarray(init_points, np.float64)
         pr = surface_lib.project_points(surf, jnp.asarray(x0, dt))
         rx, rf = np.asarray(pr.point, np.float64), np.asarray(pr.face)
@@ -440,7 +484,7 @@ def run(prepared, m, model, pen, *, num_seeds, steps, key, config, time_budget, 
         if progress is not None:
             progress(t + 1, n_eval)
         out_of_time = (time_budget is not None
-                       and hist["time"][-1] - hist["time"][0] >= float(time_budget))
+                       and hist["time"][-1] - hist["time"][0] + t_pool >= float(time_budget))
         if t + 1 == n_eval or out_of_time:
             break
         restart = np.zeros(S, bool)
@@ -469,7 +513,7 @@ def run(prepared, m, model, pen, *, num_seeds, steps, key, config, time_budget, 
     history["best_so_far"] = np.maximum.accumulate(hq.max(axis=1))
     stats = {"evaluations": evals + src.evaluations, "gradient_evaluations": evals,
              "screen_evaluations": src.evaluations, "runs": runs,
-             "steps_run": len(history["time"])}
+             "steps_run": len(history["time"]), "pool_s": t_pool}
     return cand, history, stats
 
 
@@ -538,7 +582,7 @@ def certify(points, normals, model, config, rows: int):
 
 def plan(prepared, m, model, pen, *, num_seeds, steps, key, config, time_budget, restarts,
          num_results, ascent_model, screen, elite_fraction, elite_sigma, local_faces, offset,
-         progress, init_points, t0):
+         progress, init_points, t0, pool=0):
     """:func:`gqjax.plan.plan_contacts` with ``method="bundle"`` (arguments checked there)."""
     from gqjax.plan import contact_planner as CP
 
@@ -554,7 +598,8 @@ def plan(prepared, m, model, pen, *, num_seeds, steps, key, config, time_budget,
                                key=key, config=config, time_budget=time_budget,
                                restarts=restarts, screen_factor=screen,
                                elite_fraction=elite_fraction, elite_sigma=elite_sigma,
-                               local=local, progress=progress, init_points=init_points, t0=t0)
+                               local=local, progress=progress, init_points=init_points, t0=t0,
+                               pool=pool)
     # Rank every run's final grasp by the ascent objective (feasible first),
     # keep the best distinct ones, certify them under the caller's model.
     tol = CP.DISTINCT_TOL_REL * prepared.size

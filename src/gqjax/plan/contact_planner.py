@@ -460,6 +460,7 @@ def plan_contacts(mesh, n_contacts: int, model: GraspModel, *, num_seeds: int = 
                   crease_angle: float = defaults.CREASE_ANGLE_DEG,
                   ascent_model: Union[str, GraspModel, None] = "auto",
                   screen: int = defaults.PLAN_SCREEN,
+                  pool: int = defaults.PLAN_POOL,
                   elite_fraction: float = defaults.PLAN_ELITE_FRACTION,
                   elite_sigma: float = defaults.PLAN_ELITE_SIGMA_REL,
                   local_faces: Union[int, "LocalFaces"] = defaults.PLAN_LOCAL_FACES,
@@ -533,6 +534,10 @@ def plan_contacts(mesh, n_contacts: int, model: GraspModel, *, num_seeds: int = 
         engine's certified values under ``model``.
       screen: ``"bundle"``: fresh seeds are the best of this many random
         grasps each (0 or 1: plain random seeds).
+      pool: ``"bundle"``: > 0 screens ``pool x num_seeds`` random grasps up
+        front (batched, value only) and starts from the best distinct ones;
+        later fresh restarts take the pool's next best first.  Its time
+        counts against ``time_budget``.  Ignored with ``init_points``.
       elite_fraction: ``"bundle"``: fraction of restarts from perturbed elites.
       elite_sigma: ``"bundle"``: their tangent perturbation, fraction of the size.
       local_faces: ``"bundle"``: faces searched per contact (see
@@ -585,7 +590,7 @@ def plan_contacts(mesh, n_contacts: int, model: GraspModel, *, num_seeds: int = 
                            config=config, time_budget=time_budget,
                            restarts=True if restarts is None else bool(restarts),
                            num_results=S if num_results is None else int(num_results),
-                           ascent_model=ascent_model, screen=screen,
+                           ascent_model=ascent_model, screen=screen, pool=int(pool),
                            elite_fraction=elite_fraction, elite_sigma=elite_sigma,
                            local_faces=local_faces, offset=float(offset) * prepared.size,
                            progress=progress, init_points=init_points, t0=t0)
