@@ -766,6 +766,12 @@ PLAN_SCREEN = 4
 # N x seeds random grasps (batched, value only, charged to the time budget)
 # and starts from the best distinct ones, later fresh restarts taking the
 # pool's next best first (gqjax.plan.ascent.RestartSource.prefill).
+# Measured at equal wall time (bench_planner, CPU, 64 seeds, 5 s, mu 0.5,
+# k=8, 3 and 4 contacts; results/ab_pool0.json and ab_pool32.json, run back
+# to back on five objects): pool 32 raised the best grasp on 5 of 10 rows and
+# lowered it on 4, the median of the best 64 rose on 3 and fell on 7 -- no
+# consistent gain, so it stays off.  (Against the earlier baseline run its
+# medians looked 10% higher, but that run met about twice the load.)
 PLAN_POOL = 0
 # Restarts: this fraction starts from a perturbed elite (a grasp among the
 # best PLAN_ELITE_TOP_FRACTION of the runs finished or under way), the rest
