@@ -40,6 +40,9 @@ Usage:
   python benchmarks/bench_planner.py --quick          # CPU, blob, 3 contacts, ~5 min
   python benchmarks/bench_planner.py --gpu --budget 140   # device: all objects, 8192 seeds
   python benchmarks/bench_planner.py --meshes blob,lemon --setups 3:exact,4:8 --time 20
+  python benchmarks/bench_planner.py --ceiling --time 5 --ceiling-factor 10
+      # how high Q goes at all per object and setup (ceiling_setup):
+      # results/planner_ceiling.json
 
 Writes benchmarks/results/planner[_quick|_gpu].json (and $OUT/ when set).
 """
