@@ -12,6 +12,7 @@
 #   bash benchmarks/gpu_suite.sh H   # issue 20: the full CUDA benchmark (all workloads, 10^7 batch)
 #   bash benchmarks/gpu_suite.sh K   # issues 23/24: planner at GPU scale, MJX validation
 #   bash benchmarks/gpu_suite.sh k   # stage K cut to about 5 minutes
+#   bash benchmarks/gpu_suite.sh t   # stage k cut to about 4 minutes
 #   bash benchmarks/gpu_suite.sh M   # stage m with a CUDA handler built beforehand and
 #                                    # carried in .gl/cuda/_engine_cuda.so (no nvcc on the device)
 # Wheels for what the device image lacks (mujoco, mjx, trimesh, ...) are
@@ -26,8 +27,8 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 case "$STAGE" in T|U|E|P|Q|R) NEED_WHEELS=0 ;; *) NEED_WHEELS=1 ;; esac
 # The engine's CUDA handler is built for the machine's GPU (Hopper here); ON
 # makes a missing compiler an error instead of a silent CPU-only build.
-# Stages M, K and k take the CUDA handler compiled beforehand (no nvcc here).
-case "$STAGE" in M|K|k) export CMAKE_ARGS="-DGQJAX_CUDA=OFF" ;; esac
+# Stages M, K, k and t take the CUDA handler compiled beforehand (no nvcc here).
+case "$STAGE" in M|K|k|t) export CMAKE_ARGS="-DGQJAX_CUDA=OFF" ;; esac
 export CMAKE_ARGS="${CMAKE_ARGS:--DGQJAX_CUDA=ON -DCMAKE_CUDA_ARCHITECTURES=90-real}"
 if [ "$NEED_WHEELS" = 1 ] && [ -d "$R/.whl" ] && ls "$R"/.whl/*.whl >/dev/null 2>&1; then
   pip install -q --no-deps --target /tmp/gqjax_wheels "$R"/.whl/*.whl > "$OUT/wheels.log" 2>&1 \
@@ -48,7 +49,7 @@ else
 fi
 # Stage M: the handler compiled beforehand goes beside the installed extension,
 # where gqjax.engine.cuda_build.installed_library() looks.
-if [[ "$STAGE" =~ ^(M|K|k)$ ]] && [ -f "$R/.gl/cuda/_engine_cuda.so" ]; then
+if [[ "$STAGE" =~ ^(M|K|k|t)$ ]] && [ -f "$R/.gl/cuda/_engine_cuda.so" ]; then
   D="$(cd /tmp && python3 -c 'import os, gqjax._engine_ext as e; print(os.path.dirname(e.__file__))')"
   cp "$R/.gl/cuda/_engine_cuda.so" "$D/" && echo "carried CUDA handler placed in $D"
 fi
@@ -162,6 +163,12 @@ case "$STAGE" in
     run validate 200 python3 "$R/benchmarks/bench_validate.py" --batch 512 --backend mjx \
         --objects box --sets random --throughput 8192 --throughput-batch 4096 --repeats 1 \
         --budget 170 --name validate_gpu_short
+    ;;
+  t)  # the least for issues 23/24 (about 4 minutes): planner throughput, MJX validations/s
+    run planner_contacts 75 python3 "$R/benchmarks/bench_planner.py" --gpu --no-anneal --budget 55
+    run validate 110 python3 "$R/benchmarks/bench_validate.py" --batch 512 --backend mjx \
+        --objects box --sets random --grasps 64 --throughput 8192 --throughput-batch 4096 \
+        --repeats 1 --budget 95 --name validate_gpu_short
     ;;
   H)  # issue 20: every workload, both sources, CPU baselines, the 10^7 batch
     run engine_gpu 540 python3 "$R/benchmarks/bench_engine_gpu.py" --repeats 3 --name engine_gpu
