@@ -103,6 +103,19 @@ def blob_mesh(size=0.1, subdivisions=3, seed=0, amplitude=0.3, frequency=3.5):
     return trimesh.Trimesh(v, ico.faces, process=True)
 
 
+def prepared_objects(names):
+    """``(F_pad, {name: prepared surface})``, every surface padded to one face
+    count so that one compilation serves them all."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        raw = {n: load_object(n) for n in names}
+        pre0 = {n: surface_lib.prepare_surface(raw[n]) for n in names}
+        F = max(len(p.face_index) for p in pre0.values())
+        F_pad = int(np.ceil(F / 256) * 256)
+        return F_pad, {n: surface_lib.prepare_surface(raw[n], pad_faces_to=F_pad)
+                       for n in names}
+
+
 def load_object(name):
     if name == "blob":
         return blob_mesh()
@@ -542,13 +555,7 @@ def ceiling_main(argv):
               for a, b in (s.split(":") for s in args.setups.split(","))]
     args.num_results = args.num_results or 4 * args.seeds
     args.random_batch = args.random_batch or defaults.PLAN_SCREEN * args.seeds
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        raw = {n: load_object(n) for n in names}
-        pre0 = {n: surface_lib.prepare_surface(raw[n]) for n in names}
-        F = max(len(p.face_index) for p in pre0.values())
-        F_pad = int(np.ceil(F / 256) * 256)
-        prepared = {n: surface_lib.prepare_surface(raw[n], pad_faces_to=F_pad) for n in names}
+    F_pad, prepared = prepared_objects(names)
     env = environment()
     params = {"device": env["device"], "dtype": str(prepared[names[0]].dtype),
               "friction": args.friction, "seeds": args.seeds, "equal_time_s": args.time,
@@ -674,14 +681,7 @@ def main(argv=None):
         else:
             args.time = 20.0 if args.quick else 10.0
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        raw = {n: load_object(n) for n in names}
-        pre0 = {n: surface_lib.prepare_surface(raw[n]) for n in names}
-        # One face count for all objects, so one compilation serves them all.
-        F = max(len(p.face_index) for p in pre0.values())
-        F_pad = int(np.ceil(F / 256) * 256)
-        prepared = {n: surface_lib.prepare_surface(raw[n], pad_faces_to=F_pad) for n in names}
+    F_pad, prepared = prepared_objects(names)
     env = environment()
     print(f"{env['device']}: {len(names)} objects x {len(setups)} setups, seeds {args.seeds}, "
           f"{args.time:.1f} s per planner run", flush=True)
@@ -927,15 +927,9 @@ def hand_main(argv=None):
     else:
         names = (list(REAL_MESHES) if have_shared else []) + list(BUILTIN)
 
+    F_pad, prepared = prepared_objects(names)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        raw = {n: load_object(n) for n in names}
-        prepared0 = {n: surface_lib.prepare_surface(raw[n]) for n in names}
-    F = max(len(p.face_index) for p in prepared0.values())
-    F_pad = int(np.ceil(F / 256) * 256)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        prepared = {n: surface_lib.prepare_surface(raw[n], pad_faces_to=F_pad) for n in names}
         models = {n: gqjax.GraspModel.for_mesh(prepared[n].mesh, friction=args.friction, cone=cone,
                                                center=tuple(prepared[n].center)) for n in names}
     hand = hands.three_finger()

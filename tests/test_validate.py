@@ -163,11 +163,9 @@ def _scipy_finger_lp(points, normals, mask, mu, center, ts, cone=8):
     return -res.fun
 
 
-@pytest.mark.parametrize("cone", ["mujoco", 8])
-def test_balanced_squeeze_finger_objective_matches_scipy_highs(cone):
-    """The default objective: on balanced grasps the LP's t is HiGHS's
-    optimum; on the others the net wrench is the least one (the "edge"
-    LP's, same cones: total >= 1 with fingers <= 1 is the same ratio)."""
+def _squeeze_lp_grasps():
+    """8 sphere grasps (4 contacts, 3 of them with 3) with tilted normals:
+    some with a balanced squeeze, some without."""
     rng = np.random.default_rng(5)
     n_grasps, m = 8, 4
     p = rng.normal(size=(n_grasps, m, 3))
@@ -176,7 +174,16 @@ def test_balanced_squeeze_finger_objective_matches_scipy_highs(cone):
     nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
     mask = np.ones((n_grasps, m), bool)
     mask[:3, 3] = False
-    mu, center, ts = 0.6, np.array([0.001, -0.002, 0.0]), 1 / 0.05
+    return p, nrm, mask, 0.6, np.array([0.001, -0.002, 0.0]), 1 / 0.05
+
+
+@pytest.mark.parametrize("cone", ["mujoco", 8])
+def test_balanced_squeeze_finger_objective_matches_scipy_highs(cone):
+    """The default objective: on balanced grasps the LP's t is HiGHS's
+    optimum; on the others the net wrench is the least one (the "edge"
+    LP's, same cones: total >= 1 with fingers <= 1 is the same ratio)."""
+    p, nrm, mask, mu, center, ts = _squeeze_lp_grasps()
+    n_grasps = len(p)
     assert defaults.VALIDATE_SQUEEZE_OBJECTIVE == "finger"
     sq = validate.balanced_squeeze(p, nrm, mu, mask=mask, center=center, torque_scale=ts,
                                    cone=cone)
@@ -203,15 +210,8 @@ def test_balanced_squeeze_finger_objective_matches_scipy_highs(cone):
 
 @pytest.mark.parametrize("cone", ["mujoco", 8])
 def test_balanced_squeeze_matches_scipy_highs(cone):
-    rng = np.random.default_rng(5)
-    n_grasps, m = 8, 4
-    p = rng.normal(size=(n_grasps, m, 3))
-    p *= 0.05 / np.linalg.norm(p, axis=-1, keepdims=True)
-    nrm = -p / 0.05 + 0.4 * rng.normal(size=p.shape)
-    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
-    mask = np.ones((n_grasps, m), bool)
-    mask[:3, 3] = False
-    mu, center, ts = 0.6, np.array([0.001, -0.002, 0.0]), 1 / 0.05
+    p, nrm, mask, mu, center, ts = _squeeze_lp_grasps()
+    n_grasps = len(p)
     sq = validate.balanced_squeeze(p, nrm, mu, mask=mask, center=center, torque_scale=ts,
                                    cone=cone, objective="edge")
     kinds = set()
