@@ -16,6 +16,13 @@ normals are renormalised (a change of at most an ulp per component).
 
     python benchmarks/bench_peers.py             # 200 grasps per case
     python benchmarks/bench_peers.py --grasps 32 --name peers_quick
+    python benchmarks/bench_peers.py --cli       # through `gqjax score` (float32 JAX)
+
+``--cli`` scores 64 random 4-contact sphere grasps with ``gqjax score MESH
+GRASPS --config NAME`` in a fresh process (JAX's float32 default, as a user
+runs it) and compares ``result.value`` with the references; ``--python``
+picks the interpreter, so an older checkout's CLI can be measured the same
+way.
 """
 
 from __future__ import annotations
@@ -77,12 +84,51 @@ def reference(name, mesh, model, p, n):
     return np.array(vals), np.array(scales), np.array(renorm)
 
 
+def cli_run(args):
+    """The presets through the CLI in a fresh float32 process."""
+    import subprocess
+    import tempfile
+
+    from gqjax.io.grasp_files import GraspSet, load_grasps, save_grasps
+
+    tmp = Path(tempfile.mkdtemp())
+    objects(False)["sphere"].export(tmp / "sphere.stl")
+    mesh = trimesh.load(tmp / "sphere.stl")
+    p, n = grasps(mesh, args.grasps, 4, seed=7)
+    save_grasps(tmp / "g.npz", GraspSet(p, n, True, 0.5))
+    version = subprocess.run([args.python, "-c", "import gqjax; print(gqjax.__version__, "
+                              "gqjax.__file__)"], capture_output=True, text=True).stdout.strip()
+    cases = {}
+    for name in ("dexnet", "dexnet-hard", "graspit"):
+        subprocess.run([args.python, "-m", "gqjax.cli", "score", str(tmp / "sphere.stl"),
+                        str(tmp / "g.npz"), "--config", name, "--out", str(tmp / f"{name}.json"),
+                        "--quiet", "--no-cache"], check=True)
+        got = load_grasps(tmp / f"{name}.json").results["value"]
+        model, _ = peers.preset(name, mesh)
+        want, S, _ = reference(name, mesh, model, p, n)
+        err = np.abs(got - want) / np.maximum(np.abs(want), 1e-6 * S)
+        cases[name] = {"grasps": len(p), "max_rel": float(err.max()),
+                       "rows_above_1e-6": int((err > 1e-6).sum())}
+        print(name, cases[name], flush=True)
+    common.write_result(args.name if args.name != "peers" else "peers_cli", {
+        "environment": common.environment(), "cli_python": args.python, "cli_gqjax": version,
+        "parameters": {"object": "icosphere r 0.05 m (STL)", "contacts": 4, "seed": 7,
+                       "friction": 0.5, "jax_precision": "float32 (the CLI's default)"},
+        "cases": cases})
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--grasps", type=int, default=200)
+    ap.add_argument("--grasps", type=int, default=None, help="per case (200; --cli 64)")
     ap.add_argument("--no-shared", action="store_true", help="sphere and box only")
+    ap.add_argument("--cli", action="store_true", help="through `gqjax score` (see above)")
+    ap.add_argument("--python", default=sys.executable, help="interpreter for --cli")
     ap.add_argument("--name", default="peers")
     args = ap.parse_args()
+    if args.cli:
+        args.grasps = args.grasps or 64
+        return cli_run(args)
+    args.grasps = args.grasps or 200
     rows, cases = [], {}
     for kind, mesh in objects(not args.no_shared).items():
         for m in (3, 4):

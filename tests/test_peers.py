@@ -184,6 +184,14 @@ def test_dexnet_grasp_matrix_is_dexnets_bit_for_bit(kind):
         for b in range(len(p)):
             np.testing.assert_array_equal(
                 got[b], dexnet_grasp_matrix(p[b], nrm[b], 0.5, 8, 1000.0, c, soft=soft))
+    # Normals unit only to float32 rounding (as STL files store them) are
+    # used as given, as Dex-Net uses its contacts' normals.
+    n32 = nrm.astype(np.float32).astype(np.float64)
+    got = peers.dexnet_grasp_matrix(p, n32, 0.5, edges=8, torque_scale=1000.0, center=c,
+                                    finger_radius=0.005)
+    for b in range(len(p)):
+        np.testing.assert_array_equal(
+            got[b], dexnet_grasp_matrix(p[b], n32[b], 0.5, 8, 1000.0, c, soft=True))
     # Normals that are not unit are normalised first.
     np.testing.assert_array_equal(
         peers.dexnet_grasp_matrix(p, 3.0 * nrm, 0.5, edges=8, torque_scale=1000.0, center=c),

@@ -488,11 +488,12 @@ DEXNET_WEIGHT_THRESH = 1e-4
 DEXNET_MIN_SUPPORT = 5
 DEXNET_REGULARIZER = 1e-10
 DEXNET_NOT_FORCE_CLOSURE = 0.0
-# Dex-Net's contacts carry unit normals and use them as given; the preset does
-# the same for a normal whose length is 1 to within this (a few float64 ulps:
-# renormalising such a normal moves a third of them by an ulp, which can flip
-# Qhull's triangulation on the boundary) and normalises any other.
-DEXNET_UNIT_NORMAL_TOL = 4 * 2.0 ** -52
+# The peers' contacts carry unit normals and use them as given; the presets
+# do the same for a normal whose length is 1 to within this, and normalise
+# any other.  Renormalising an already-unit normal moves it by an ulp (a third
+# of float64 unit normals, every float32-rounded one, as STL files store them,
+# by ~1e-8), and that can flip Qhull's triangulation on the boundary.
+PEER_UNIT_NORMAL_TOL = 1e-6
 # GraspIt! (contact frame, QualEpsilon): n counts as parallel to e_x, and the
 # frame switches to n x e_z, when |n x e_x| is at most this.
 GRASPIT_PARALLEL_TOL = 1e-12

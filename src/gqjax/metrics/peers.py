@@ -306,7 +306,7 @@ def dexnet_grasp_matrix(points, normals, friction, *, edges: int, torque_scale: 
     Args:
       points: (..., m, 3) contact points.
       normals: (..., m, 3) inward normals; used as given when their length is
-        1 to within ``DEXNET_UNIT_NORMAL_TOL`` (Dex-Net's contacts carry unit
+        1 to within ``PEER_UNIT_NORMAL_TOL`` (Dex-Net's contacts carry unit
         normals), normalised otherwise.
       friction: (..., m) friction coefficients.
       edges: k, the cone's edges (Dex-Net's ``num_cone_faces``).
@@ -355,7 +355,7 @@ def _unit_normals(normals) -> np.ndarray:
     n = np.asarray(normals, np.float64)
     length = np.linalg.norm(n, axis=-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(np.abs(length - 1.0) <= defaults.DEXNET_UNIT_NORMAL_TOL, n, n / length)
+        return np.where(np.abs(length - 1.0) <= defaults.PEER_UNIT_NORMAL_TOL, n, n / length)
 
 
 def _dexnet_sample_angles() -> np.ndarray:
@@ -385,7 +385,7 @@ def graspit_wrenches(points, normals, friction, *, edges: int, max_radius: float
     Args:
       points: (..., m, 3) contact points.
       normals: (..., m, 3) inward normals; used as given when unit to
-        ``DEXNET_UNIT_NORMAL_TOL`` (GraspIt!'s contacts carry unit normals),
+        ``PEER_UNIT_NORMAL_TOL`` (GraspIt!'s contacts carry unit normals),
         normalised otherwise.
       friction: (..., m) friction coefficients.
       edges: k, the friction edges per contact.
