@@ -68,6 +68,7 @@ if(GQJAX_FFI_FOUND EQUAL 0 AND EXISTS "${GQJAX_FFI_INCLUDE}/xla/ffi/api/ffi.h")
   set(GQJAX_CUDA AUTO CACHE STRING "Build the engine's CUDA handler: AUTO, ON or OFF")
   install(FILES kernels/engine/ffi_cuda.cu kernels/engine/ffi_common.hpp
                 kernels/engine/handler.hpp kernels/engine/solver.hpp kernels/engine/support.hpp
+                kernels/engine/twice_double.hpp
           DESTINATION gqjax/engine/csrc)
   if(NOT GQJAX_CUDA STREQUAL "OFF")
     if(NOT DEFINED CMAKE_CUDA_COMPILER AND NOT DEFINED ENV{CUDACXX})

@@ -11,6 +11,8 @@
 #include <array>
 #include <cmath>
 
+#include "engine/twice_double.hpp"
+
 namespace gqref {
 
 template <int D>
@@ -23,40 +25,9 @@ inline double dot(const double* a, const double* b) {
   return s;
 }
 
-// Error-free transformations (Knuth's TwoSum, Dekker's TwoProduct with
-// Veltkamp's split; no FMA needed, so results do not depend on whether the
-// compiler or the machine fuses multiply-adds).
-inline void two_sum(double a, double b, double* s, double* e) {
-  *s = a + b;
-  const double z = *s - a;
-  *e = (a - (*s - z)) + (b - z);
-}
-
-inline void two_prod(double a, double b, double* p, double* e) {
-  constexpr double kSplit = 134217729.0;  // 2^27 + 1
-  *p = a * b;
-  const double ca = kSplit * a, cb = kSplit * b;
-  const double ah = ca - (ca - a), al = a - ah;
-  const double bh = cb - (cb - b), bl = b - bh;
-  *e = ((ah * bh - *p) + ah * bl + al * bh) + al * bl;
-}
-
-// a.b as an unevaluated sum hi + lo, as accurate as if computed in twice the
-// working precision (Ogita, Rump & Oishi 2005, Dot2):
-// |hi + lo - a.b| <= eps^2-level * sum |a_i b_i| + eps |a.b|-level in lo.
-template <int D>
-inline void dot2(const double* a, const double* b, double* hi, double* lo) {
-  double p, s;
-  two_prod(a[0], b[0], &p, &s);
-  for (int i = 1; i < D; ++i) {
-    double h, r, q;
-    two_prod(a[i], b[i], &h, &r);
-    two_sum(p, h, &p, &q);
-    s += q + r;
-  }
-  *hi = p;
-  *lo = s;
-}
+using gqtwice::dot2;
+using gqtwice::two_prod;
+using gqtwice::two_sum;
 
 // Householder QR of the K columns cols[0..K-1] (each a D-vector, K <= D).
 //

@@ -42,6 +42,7 @@
 #include <cstdint>
 
 #include "support.hpp"
+#include "twice_double.hpp"
 
 #ifdef GQENG_DEBUG
 #include <cstdio>
@@ -261,39 +262,10 @@ GQ_HD inline bool solve_small(double M[kCorral][kCorral], double* rhs, int k, do
   return true;
 }
 
-// Error-free transformations for the refinement below: a + b = s + e and
-// a * b = p + e exactly (Knuth's TwoSum; Dekker's TwoProd with Veltkamp's
-// split, so no FMA is needed).  Both handlers build without contraction
-// (-ffp-contract=off on the host, -fmad=false on CUDA), which is what keeps
-// the error terms exact and the two handlers' results identical.
-GQ_HD inline void two_sum(double a, double b, double* s, double* e) {
-  *s = a + b;
-  const double z = *s - a;
-  *e = (a - (*s - z)) + (b - z);
-}
-
-GQ_HD inline void two_prod(double a, double b, double* p, double* e) {
-  const double split = 134217729.0;  // 2^27 + 1
-  *p = a * b;
-  const double ca = split * a, cb = split * b;
-  const double ah = ca - (ca - a), al = a - ah;
-  const double bh = cb - (cb - b), bl = b - bh;
-  *e = ((ah * bh - *p) + ah * bl + al * bh) + al * bl;
-}
-
-// a.b as hi + lo, as accurate as a dot product in twice the precision.
-GQ_HD inline void dot2_6(const double* a, const double* b, double* hi, double* lo) {
-  double p, s;
-  two_prod(a[0], b[0], &p, &s);
-  for (int i = 1; i < kDim; ++i) {
-    double h, r, q;
-    two_prod(a[i], b[i], &h, &r);
-    two_sum(p, h, &p, &q);
-    s += q + r;
-  }
-  *hi = p;
-  *lo = s;
-}
+// The refinement below works with error-free transformations (twice_double.hpp).
+using gqtwice::dot2;
+using gqtwice::two_prod;
+using gqtwice::two_sum;
 
 // Refinement steps of affine_min_norm's settled solution: each one shrinks
 // the error by about eps * cond(E), so a corral of float32-rounded rim points
@@ -429,10 +401,10 @@ GQ_HD inline bool affine_min_norm(const double pts[kCorral][kDim], int k, double
     // r_e,j = p_j.x - p_0.x: once x is nearly orthogonal to the edges the
     // two Dot2 values are close and their difference is exact (Sterbenz).
     double h0, l0, z[kCorral];
-    dot2_6(pts[0], x, &h0, &l0);
+    dot2<kDim>(pts[0], x, &h0, &l0);
     for (int j = 0; j < c; ++j) {
       double hj, lj;
-      dot2_6(pts[j + 1], x, &hj, &lj);
+      dot2<kDim>(pts[j + 1], x, &hj, &lj);
       double t = (hj - h0) + (lj - l0);
       for (int i = 0; i < j; ++i) t -= A[i][j] * z[i];  // R^T z = r_e
       z[j] = t / A[j][j];

@@ -28,7 +28,8 @@ import sys
 from pathlib import Path
 from typing import Optional
 
-_SOURCES = ("ffi_cuda.cu", "ffi_common.hpp", "handler.hpp", "solver.hpp", "support.hpp")
+_SOURCES = ("ffi_cuda.cu", "ffi_common.hpp", "handler.hpp", "solver.hpp", "support.hpp",
+            "twice_double.hpp")
 _LIB_NAME = "_engine_cuda.so"
 
 
