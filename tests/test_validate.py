@@ -934,3 +934,6 @@ def test_hull_slivers_are_welded_before_mujoco():
     assert len(hull.vertices) == 8 and hull.is_watertight
     assert hull.area_faces.min() > 0.1 * extent ** 2
     assert abs(hull.volume - box.volume) <= 1e-6 * box.volume
+    # A hull thinner than the weld radius is kept as it is, not collapsed.
+    thin = trimesh.creation.box(extents=(0.1, 0.1, 1e-7)).convex_hull
+    assert V._welded_hull(thin, 1e-5 * 0.1) is thin

@@ -728,7 +728,11 @@ def _welded_hull(hull, radius: float):
     for i, j in sorted(map(tuple, np.sort(pairs, axis=1))):
         if not drop[i]:
             drop[j] = True
-    return trimesh.convex.convex_hull(v[~drop])
+    try:
+        welded = trimesh.convex.convex_hull(v[~drop])
+    except Exception:  # noqa: BLE001 - a hull thinner than radius: keep it as it is
+        return hull
+    return welded if welded.is_volume and welded.volume > 0 else hull
 
 
 def build_model(mesh, num_contacts: int, *, friction: float, mass: Optional[float] = None,
