@@ -10,7 +10,7 @@
 #   bash benchmarks/gpu_suite.sh G   # issue 20: CUDA handler tests (pytest -m gpu) + short benchmark
 #   bash benchmarks/gpu_suite.sh g   # stage G cut to about 6 minutes
 #   bash benchmarks/gpu_suite.sh H   # issue 20: the full CUDA benchmark (all workloads, 10^7 batch)
-#   bash benchmarks/gpu_suite.sh K   # issues 23/24: planner at GPU scale, MJX validation
+#   bash benchmarks/gpu_suite.sh K   # issues 23/24: contact + hand planner at GPU scale, MJX validation
 #   bash benchmarks/gpu_suite.sh k   # stage K cut to about 5 minutes
 #   bash benchmarks/gpu_suite.sh t   # stage k cut to about 4 minutes
 #   bash benchmarks/gpu_suite.sh M   # stage m with a CUDA handler built beforehand and
@@ -153,16 +153,21 @@ case "$STAGE" in
         --sources box --repeats 1 --qhull 4 --pool 4 --cpu-batch 2048 --big 0 --layouts soa \
         --name engine_gpu
     ;;
-  K)  # issues 23 and 24 on the GPU: the contact planner (8192 seeds) and MJX validation
+  K)  # issues 23 and 24 on the GPU: the contact planner (8192 seeds), the hand planner
+      # (4096 seeds), MJX validation
     run planner_contacts 150 python3 "$R/benchmarks/bench_planner.py" --gpu --no-anneal --budget 120
-    run validate 420 python3 "$R/benchmarks/bench_validate.py" --batch 512 --backend mjx \
-        --throughput 8192 --throughput-batch 4096 --repeats 2 --compare-equal --budget 380
+    run planner_hand 130 python3 "$R/benchmarks/bench_planner.py" --no-contacts --budget 110 \
+        --meshes lemon,box,bottle
+    run validate 250 python3 "$R/benchmarks/bench_validate.py" --batch 512 --backend mjx \
+        --throughput 8192 --throughput-batch 4096 --repeats 2 --compare-equal --budget 220
     ;;
-  k)  # stage K cut to about 5 minutes: the contact planner, MJX throughput on box grasps
-    run planner_contacts 130 python3 "$R/benchmarks/bench_planner.py" --gpu --no-anneal --budget 100
-    run validate 200 python3 "$R/benchmarks/bench_validate.py" --batch 512 --backend mjx \
+  k)  # stage K cut to about 7 minutes: both planners, MJX throughput on box grasps
+    run planner_contacts 110 python3 "$R/benchmarks/bench_planner.py" --gpu --no-anneal --budget 85
+    run planner_hand 110 python3 "$R/benchmarks/bench_planner.py" --no-contacts --budget 90 \
+        --meshes lemon,box
+    run validate 180 python3 "$R/benchmarks/bench_validate.py" --batch 512 --backend mjx \
         --objects box --sets random --throughput 8192 --throughput-batch 4096 --repeats 1 \
-        --budget 170 --name validate_gpu_short
+        --budget 150 --name validate_gpu_short
     ;;
   t)  # the least for issues 23/24 (about 4 minutes): planner throughput, MJX validations/s
     run planner_contacts 75 python3 "$R/benchmarks/bench_planner.py" --gpu --no-anneal --budget 55
