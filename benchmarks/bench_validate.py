@@ -180,16 +180,35 @@ def compare(values, success, worst):
     return rep
 
 
-def targets(q1, success):
-    """The issue's two rate targets, from Q1 (force closure = Q1 > 0)."""
-    fc = q1 > 0
-    top = q1 >= np.quantile(q1, 0.9)
+def top_decile(q1, tested):
+    """(N,) bool: the tested grasps in the top Q1 decile of the tested ones
+    (of one object: Q1's scale differs between objects)."""
+    top = np.zeros(len(q1), bool)
+    if tested.any():
+        top[tested] = q1[tested] >= np.quantile(q1[tested], 0.9)
+    return top
+
+
+def targets(q1, success, tested=None, top=None):
+    """The issue's two rate targets, from Q1 (force closure = Q1 > 0).
+
+    ``tested``: the grasps the simulation tests (contacts on the simulated
+    hull, ``ValidationResult.on_hull``; default all). ``top``: precomputed
+    top-decile membership (pooled sets: each object's own decile).
+    """
+    tested = np.ones(len(q1), bool) if tested is None else np.asarray(tested, bool)
+    top = top_decile(q1, tested) if top is None else np.asarray(top, bool) & tested
+    fc = (q1 > 0) & tested
+    nfc = (q1 <= 0) & tested
     top_fc = top & fc
     return dict(
-        fraction_fc=float(np.mean(fc)),
+        grasps_tested=int(tested.sum()),
+        fraction_fc=float(np.mean(fc[tested])) if tested.any() else None,
         success_fc=float(np.mean(success[fc])) if fc.any() else None,
-        success_not_fc=float(np.mean(success[~fc])) if (~fc).any() else None,
+        success_not_fc=float(np.mean(success[nfc])) if nfc.any() else None,
+        not_fc_grasps=int(nfc.sum()), not_fc_held=int(np.sum(success[nfc])),
         top_decile_fc_grasps=int(top_fc.sum()),
+        top_decile_fc_held=int(np.sum(success[top_fc])),
         success_top_decile_fc=float(np.mean(success[top_fc])) if top_fc.any() else None,
         target_top_decile_fc=0.8, target_not_fc=0.05)
 
@@ -212,16 +231,22 @@ def summarize(per_grasp):
                squeeze_failures=float(np.mean(per_grasp["squeeze_failed"])),
                balanced=float(np.mean(per_grasp["balanced"])),
                metrics=compare(vals, s, worst))
+    # The targets count the grasps the simulation tests (contacts on the
+    # simulated hull); "all_grasps" counts every grasp as simulated.
+    tested = per_grasp.get("on_hull")
+    top = per_grasp.get("top_decile")
     if vals["q1"] is not None:
-        rep.update(targets(vals["q1"], s))
+        rep.update(targets(vals["q1"], s, tested, top))
+        rep["all_grasps"] = targets(vals["q1"], s, None, per_grasp.get("top_decile_all"))
     if "equal_success" in per_grasp:
         rep["equal_squeeze_success_rate"] = float(np.mean(per_grasp["equal_success"]))
         if vals["q1"] is not None:
-            rep["equal_squeeze"] = targets(vals["q1"], per_grasp["equal_success"])
+            rep["equal_squeeze"] = targets(vals["q1"], per_grasp["equal_success"], tested, top)
     if "other_objective_success" in per_grasp:
         rep["other_objective_success_rate"] = float(np.mean(per_grasp["other_objective_success"]))
         if vals["q1"] is not None:
-            rep["other_objective"] = targets(vals["q1"], per_grasp["other_objective_success"])
+            rep["other_objective"] = targets(vals["q1"], per_grasp["other_objective_success"],
+                                             tested, top)
             rep["other_objective"]["spearman_q1_success"] = spearman(
                 vals["q1"], per_grasp["other_objective_success"].astype(float))
     return rep
@@ -481,6 +506,8 @@ def main():
                       worst_displacement=np.max(res_sim.displacement, axis=1),
                       worst_rotation=np.max(res_sim.rotation, axis=1),
                       squeeze_margin=res_sim.squeeze_margin,
+                      on_hull=(np.ones(len(pts), bool) if res_sim.on_hull is None
+                               else res_sim.on_hull),
                       **squeeze_loads(res_sim, nrm, st))
             if args.compare_equal:
                 other = "equal" if args.squeeze_mode == "balanced" else "balanced"
@@ -501,6 +528,10 @@ def main():
             timings[key + "/metrics_s"] = time.perf_counter() - t0
             timings.update({f"{key}/{k}": v for k, v in notes.items()})
             pg.update({k: v for k, v in vals.items() if v is not None})
+            if vals.get("q1") is not None:
+                # Each object's own top decile (kept for the pooled rows).
+                pg["top_decile"] = top_decile(vals["q1"], pg["on_hull"])
+                pg["top_decile_all"] = top_decile(vals["q1"], np.ones(len(pts), bool))
             report[obj][gset] = dict(summarize(pg), per_grasp=pg)
             per_set.setdefault(gset, []).append(pg)
             dump()
@@ -526,23 +557,32 @@ def main():
     for obj in report:
         for gset, r in report[obj].items():
             mr = r["metrics"]
-            rows.append([obj, gset, r["grasps"], fmt(r["success_rate"]), fmt(r["balanced"]),
+            rows.append([obj, gset, r["grasps"], r.get("grasps_tested", "n/a"),
+                         fmt(r["success_rate"]), fmt(r["balanced"]),
                          fmt(r.get("fraction_fc")), fmt(r.get("success_top_decile_fc")),
                          fmt(r.get("success_not_fc")),
+                         fmt((r.get("all_grasps") or {}).get("success_top_decile_fc")),
+                         fmt((r.get("all_grasps") or {}).get("success_not_fc")),
                          *(fmt(mr[k]["spearman_success"]) if k in mr else "n/a"
                            for k in METRICS),
                          fmt(r.get("equal_squeeze_success_rate")),
                          fmt((r.get("other_objective") or {}).get("success_top_decile_fc"))])
     for gset, r in pooled.items():
         mr = r["metrics"]
-        rows.append(["ALL", gset, r["grasps"], fmt(r["success_rate"]), fmt(r["balanced"]),
+        rows.append(["ALL", gset, r["grasps"], r.get("grasps_tested", "n/a"),
+                     fmt(r["success_rate"]), fmt(r["balanced"]),
                      fmt(r.get("fraction_fc")), fmt(r.get("success_top_decile_fc")),
                      fmt(r.get("success_not_fc")),
+                     fmt((r.get("all_grasps") or {}).get("success_top_decile_fc")),
+                     fmt((r.get("all_grasps") or {}).get("success_not_fc")),
                      *(fmt(mr[k]["spearman_success"]) if k in mr else "n/a" for k in METRICS),
                      fmt(r.get("equal_squeeze_success_rate")),
                      fmt((r.get("other_objective") or {}).get("success_top_decile_fc"))])
-    print(common.table(rows, ["object", "set", "N", "success", "balanced", "FC", "top10% FC ok",
-                              "non-FC ok", "rho q1", "rho exact", "rho ows", "equal ok",
+    # "on hull": grasps whose contacts lie on the simulated hull, which the
+    # FC / top-decile / non-FC columns count; "(all)": every grasp.
+    print(common.table(rows, ["object", "set", "N", "on hull", "success", "balanced", "FC",
+                              "top10% FC ok", "non-FC ok", "top10% (all)", "non-FC (all)",
+                              "rho q1", "rho exact", "rho ows", "equal ok",
                               f"{other_objective} top10% FC ok"]))
     if throughput and "skipped" not in throughput:
         print(f"\ndevice {env['device']}: {throughput['validations_per_s']:.1f} validations/s "

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -417,6 +418,20 @@ def test_compilation_cache_dir_is_xdg(monkeypatch, tmp_path):
     assert runtime.cache_disabled_by_env()
 
 
+def test_suite_caches_stay_in_the_checkout():
+    """The suite's library caches (exported programs, OWS, SDF grids, CUDA
+    handler) live under the checkout's .pytest_cache, never the user's home."""
+    from gqjax import runtime
+    from gqjax.engine import cuda_build
+    from gqjax.metrics import object_wrench_space
+    from gqjax.plan import export_cache
+
+    checkout = Path(__file__).resolve().parents[1] / ".pytest_cache"
+    for d in (runtime.default_cache_dir(), export_cache.default_dir(),
+              cuda_build._cache_dir(), object_wrench_space.ows_cache_dir()):
+        assert Path(d).resolve().is_relative_to(checkout.resolve()), d
+
+
 def test_degenerate_mesh_in_a_fresh_process_prints_one_line_only(tmp_path):
     """No MJX import chatter on stdout, no traceback: validate used to exit 1 here."""
     line = tmp_path / "line.obj"
@@ -532,8 +547,24 @@ def test_validate_states_protocol_and_writes_results(tmp_path, capsys, monkeypat
     assert res.results["sim_success"].shape == (16,) and res.results["sim_success"][3] == 0
     assert np.all(np.isnan(res.results["sim_displacement"][3]))
     assert set(np.unique(res.results["sim_balanced"])) <= {0, 1}
+    # Every simulated row touches the box's hull; the warning stays silent.
+    assert res.results["sim_on_hull"][np.arange(16) != 3].all()
+    assert "off the simulated convex hull" not in text
     sim = res.meta["simulation"]
     assert sim["squeeze_mode"] == "balanced" and len(sim["protocol"]) == 4
+    assert sim["on_hull_distance_tol_m"] > 0 and sim["on_hull_angle_tol_rad"] > 0
+    # A contact 10 mm inside the box is off the hull the simulation uses.
+    inside = load_grasps(g)
+    pts = np.array(inside.points)
+    pts[0, 0] = [0.02, 0.01, 0.01]
+    save_grasps(tmp_path / "inside.npz", GraspSet(pts, inside.normals, True, 0.5,
+                                                  meta={"mesh": "box"}))
+    rc = cli.main(["validate", "box", str(tmp_path / "inside.npz"), "--out",
+                   str(tmp_path / "vi.npz"), "--batch", "8", "--quiet"])
+    text_inside = capsys.readouterr().out
+    assert rc == 0 and "1 of 15 grasps have a contact off the simulated convex hull" in text_inside
+    on = load_grasps(tmp_path / "vi.npz").results["sim_on_hull"]
+    assert on[0] == 0 and on[1] == 1
     rc = cli.main(["validate", "box", str(g), "--squeeze-mode", "equal", "--quiet"])
     assert rc == 0 and "equal: every finger along its normal" in capsys.readouterr().out
     assert "friction margin per unit of the strongest" in text       # the default objective

@@ -937,3 +937,64 @@ def test_hull_slivers_are_welded_before_mujoco():
     # A hull thinner than the weld radius is kept as it is, not collapsed.
     thin = trimesh.creation.box(extents=(0.1, 0.1, 1e-7)).convex_hull
     assert V._welded_hull(thin, 1e-5 * 0.1) is thin
+
+
+# --- contacts on the simulated hull ---------------------------------------------
+
+def _l_block():
+    """An L-shaped solid (two boxes, 0.1 m long): its hull fills the notch."""
+    import trimesh
+
+    a = trimesh.creation.box(extents=(0.1, 0.04, 0.04), transform=trimesh.transformations
+                             .translation_matrix((0.0, -0.02, 0.0)))
+    b = trimesh.creation.box(extents=(0.04, 0.04, 0.04), transform=trimesh.transformations
+                             .translation_matrix((-0.03, 0.02, 0.0)))
+    return trimesh.util.concatenate([a, b])
+
+
+def test_contacts_on_hull_faces_edges_and_a_concavity():
+    import trimesh
+
+    box = trimesh.creation.box(extents=(0.1, 0.06, 0.06))
+    hull = box.convex_hull
+    tol = dict(distance_tol=5e-4, angle_tol=np.radians(10))
+    s = np.sqrt(0.5)
+    points = np.array([
+        [[0.05, 0.0, 0.01], [-0.05, 0.01, 0.0]],            # two faces
+        [[0.05, 0.03, 0.0], [-0.05, 0.0, 0.0]],             # an edge, its 45-degree normal
+        [[0.05, 0.03, 0.0], [-0.05, 0.0, 0.0]],             # the edge, a normal outside its cone
+        [[0.045, 0.0, 0.0], [-0.05, 0.0, 0.0]],             # 5 mm inside the hull
+    ])
+    normals = np.array([
+        [[-1, 0, 0], [1, 0, 0]],
+        [[-s, -s, 0], [1, 0, 0]],
+        [[-np.cos(0.5), 0.0, -np.sin(0.5)], [1, 0, 0]],     # 29 degrees off the +x face, no y
+        [[-1, 0, 0], [1, 0, 0]],
+    ], float)
+    agree = validate.contacts_on_hull(hull, points, normals, **tol)
+    np.testing.assert_array_equal(agree.on_hull, [True, True, False, False])
+    np.testing.assert_allclose(agree.offset, [0, 0, 0, 0.005], atol=1e-12)
+    np.testing.assert_allclose(agree.angle[:2], 0.0, atol=1e-7)
+    np.testing.assert_allclose(agree.angle[2], 0.5, atol=1e-7)
+    # An unset (NaN) contact is not tested.
+    pts = points[3:].copy()
+    pts[0, 0] = np.nan
+    masked = validate.contacts_on_hull(hull, pts, normals[3:], np.array([[False, True]]), **tol)
+    assert masked.on_hull[0] and masked.offset[0] < 1e-12
+
+    # The L-block: a contact on the notch's inner wall is on the mesh but
+    # 10 mm inside the hull that MuJoCo simulates.
+    block = _l_block()
+    wall = np.array([[[0.0, 0.0, 0.0], [0.05, -0.02, 0.0]]])   # notch floor (y = 0), +x end
+    wall_n = np.array([[[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]]])
+    inner = validate.contacts_on_hull(block.convex_hull, wall, wall_n, **tol)
+    assert not inner.on_hull[0] and inner.offset[0] > 0.005
+
+
+def test_simulate_flags_grasps_off_the_hull(result):
+    # The box pinches all touch the hull.
+    assert result.on_hull.shape == (3,) and result.on_hull.all()
+    np.testing.assert_allclose(result.hull_offset, 0.0, atol=1e-9)
+    assert result.settings["off_hull_grasps"] == 0
+    np.testing.assert_allclose(result.settings["on_hull_distance_tol"],
+                               defaults.VALIDATE_ON_HULL_DIST_REL * result.settings["extent"])

@@ -651,6 +651,20 @@ VALIDATE_PARK_DISTANCE_REL = 10.0
 # ~1e-7 of the extent) whose zero-length face normals made every MJX run on
 # it non-finite.  Far above float rounding, far below any contact feature.
 VALIDATE_HULL_WELD_REL = 1e-5
+# A grasp is simulated as given only where its contacts lie on the simulated
+# hull: each contact within this fraction of the hull's extent of the hull's
+# boundary (0.5 mm on a 10 cm object, a twelfth of the fingertip radius and
+# far above float32 rounding of mesh coordinates), and its normal within
+# VALIDATE_ON_HULL_ANGLE (rad) of the hull's normal cone there (a face's
+# normal, or between the normals of the faces meeting at an edge or a
+# vertex, where a fingertip sphere's contact normal can be any of them).
+# Elsewhere (a concavity, the inside of an open can) the fingertip touches
+# another surface than the grasp's, so the outcome says nothing about the
+# grasp: on the shared meshes (160 random 4-contact grasps each,
+# benchmarks/results/validate_cpu_random160.json) every non-force-closure
+# grasp that "held" (6 of 960) had such a contact.
+VALIDATE_ON_HULL_DIST_REL = 0.005
+VALIDATE_ON_HULL_ANGLE = 0.17453292519943295   # 10 degrees
 # Balanced squeeze (gqjax.sim.validate.balanced_squeeze): contact forces are
 # non-negative combinations of cone edges inside the simulated cone.  With
 # the Coulomb (elliptic) cone of VALIDATE_CONE: k = 8 edges inscribed in the

@@ -917,6 +917,14 @@ def cmd_validate(args) -> int:
           f"{1e3 * np.median(np.asarray(res.displacement).max(axis=1)):.3g} mm, rotation median "
           f"{np.degrees(np.median(np.asarray(res.rotation).max(axis=1))):.3g} deg; "
           f"held in all 6 directions: {int(np.asarray(res.held).all(axis=1).sum())}")
+    on_hull = full(res.on_hull, False).astype(bool)
+    n_off = int((valid & ~on_hull).sum())
+    if n_off:
+        print(f"warning: {n_off} of {nv} grasps have a contact off the simulated convex hull "
+              f"(> {1e3 * st['on_hull_distance_tol']:.3g} mm inside it, or a normal > "
+              f"{np.degrees(st['on_hull_angle_tol']):.3g} deg from the hull's): the fingertip "
+              f"touches the hull instead, so their outcome does not test the grasp "
+              f"(sim_on_hull = 0 in --out)")
     print("note: Q > 0 (force closure) says some finger forces resist every wrench; the "
           "simulation tests one squeeze of bounded force against 1 m g loads with MuJoCo's "
           "contacts, so force-closure grasps can still fail it")
@@ -928,6 +936,8 @@ def cmd_validate(args) -> int:
                  "sim_squeeze_displacement": full(res.squeeze_displacement, np.nan),
                  "sim_squeeze_rotation": full(res.squeeze_rotation, np.nan),
                  "sim_balanced": balanced.astype(np.int32),
+                 "sim_on_hull": on_hull.astype(np.int32),
+                 "sim_hull_offset": full(res.hull_offset, np.nan),
                  "off_surface": off.astype(np.int32)}
         meta = dict(gs.meta, units="m", simulation={
             "displacement_units": "m", "rotation_units": "rad",
@@ -939,6 +949,8 @@ def cmd_validate(args) -> int:
             "squeeze_time_s": float(st["squeeze_time"]),
             "disturb_time_s": float(st["disturb_time"]),
             "timestep_s": float(st["timestep"]),
+            "on_hull_distance_tol_m": float(st["on_hull_distance_tol"]),
+            "on_hull_angle_tol_rad": float(st["on_hull_angle_tol"]),
             "protocol": sim.protocol_lines(st)})
         save_grasps(args.out, GraspSet(gs.points, gs.normals, gs.mask, gs.friction,
                                        dict(gs.results, **extra), meta))

@@ -67,7 +67,12 @@ section "Validation protocol"):
    10 cm object) and turned the object less than ``max_rotation`` (10
    degrees) from its initial pose, and in each of the six directions the
    disturbance moved and turned it less than the same thresholds from the
-   squeezed pose by the end of its 0.3 s.
+   squeezed pose by the end of its 0.3 s. A grasp is tested only where its
+   contacts lie on the simulated hull (:func:`contacts_on_hull`: within
+   0.5 % of the extent of its boundary, normals within 10 degrees of its
+   normal cone): a contact in a concavity the hull fills, or inside an
+   open mesh, has the fingertip touch the hull instead, so such a grasp is
+   flagged ``on_hull = False`` and its outcome does not test it.
 6. **Contacts in MuJoCo.** Elliptic friction cones (``cone``): Coulomb's
    ``|f_t| <= mu f_n`` in every tangential direction (MuJoCo's pyramidal
    cone, an option, is ``|f_t1| + |f_t2| <= mu f_n`` in its contact frame,
@@ -199,6 +204,17 @@ class ValidationResult(NamedTuple):
         normal; > 0 with a balanced squeeze means force closure for the
         LP's cones when the grasp's wrenches span 6-D); 0 for the equal
         squeeze.
+      on_hull: (N,) bool: the grasp's contacts lie on the simulated convex
+        hull (:func:`contacts_on_hull`, tolerances
+        ``defaults.VALIDATE_ON_HULL_DIST_REL`` x extent and
+        ``VALIDATE_ON_HULL_ANGLE``). Where False a fingertip touches another
+        surface than the grasp's (a concavity filled by the hull, the inside
+        of an open mesh), so ``success`` does not test the grasp. None in
+        hand mode when the grasps carry no ``points``.
+      hull_offset: (N,) the largest contact distance (m) from the hull's
+        boundary (None with ``on_hull``).
+      hull_angle: (N,) the largest angle (rad) of a contact normal to the
+        hull's normal cone (None with ``on_hull``).
     """
 
     success: np.ndarray
@@ -213,6 +229,9 @@ class ValidationResult(NamedTuple):
     balanced: Optional[np.ndarray] = None
     squeeze_residual: Optional[np.ndarray] = None
     squeeze_margin: Optional[np.ndarray] = None
+    on_hull: Optional[np.ndarray] = None
+    hull_offset: Optional[np.ndarray] = None
+    hull_angle: Optional[np.ndarray] = None
 
 
 class SqueezeForces(NamedTuple):
@@ -733,6 +752,87 @@ def _welded_hull(hull, radius: float):
     except Exception:  # noqa: BLE001 - a hull thinner than radius: keep it as it is
         return hull
     return welded if welded.is_volume and welded.volume > 0 else hull
+
+
+class HullAgreement(NamedTuple):
+    """Whether grasps' contacts lie on the simulated hull (:func:`contacts_on_hull`).
+
+    Attributes:
+      on_hull: (N,) bool: every set contact is within the distance tolerance
+        of the hull's boundary and its normal within the angle tolerance of
+        the hull's normal cone there.
+      offset: (N,) the largest distance (m) of a set contact from the hull's
+        boundary (0 without set contacts).
+      angle: (N,) the largest angle (rad) between a set contact's outward
+        normal ``-n_i`` and the hull's normal cone at the contact.
+    """
+
+    on_hull: np.ndarray
+    offset: np.ndarray
+    angle: np.ndarray
+
+
+def contacts_on_hull(hull, points, normals, mask=None, *,
+                     distance_tol: float, angle_tol: float) -> HullAgreement:
+    """Test each grasp's contacts against the convex hull MuJoCo simulates (host).
+
+    The hull is ``{x : a_f . x <= b_f}`` over its faces ``f`` (outward unit
+    normals ``a_f``). A mesh point lies inside it, so its distance to the
+    boundary is ``min_f (b_f - a_f . x)`` exactly. The hull's normal cone at
+    the point is spanned by the ``a_f`` of the faces within ``distance_tol``
+    (one face inside a facet, two along an edge, several at a vertex); the
+    angle of ``-n_i`` to that cone is 0 inside it, else the angle to its
+    non-negative least-squares projection (scipy's NNLS).
+
+    Args:
+      hull: ``trimesh.Trimesh``, convex (the simulated object).
+      points: (N, m, 3) contact points.
+      normals: (N, m, 3) unit inward normals.
+      mask: optional (N, m) bool, the contacts that are set.
+      distance_tol: largest distance from the boundary (m).
+      angle_tol: largest angle to the normal cone (rad).
+    Returns:
+      :class:`HullAgreement`.
+    """
+    from scipy.optimize import nnls
+
+    p = np.asarray(points, np.float64)
+    u = -np.asarray(normals, np.float64)
+    n, m, _ = p.shape
+    mask = np.ones((n, m), bool) if mask is None else np.asarray(mask, bool)
+    # Unset contacts may hold anything (NaN); they are not tested.
+    p = np.where(mask[..., None], p, 0.0)
+    u = np.where(mask[..., None], u, 0.0)
+    a = np.asarray(hull.face_normals, np.float64)
+    b = np.einsum("fd,fd->f", a, np.asarray(hull.triangles_center, np.float64))
+    flat_p, flat_u = p.reshape(-1, 3), u.reshape(-1, 3)
+    dist = np.empty(len(flat_p))
+    ang = np.empty(len(flat_p))
+    cos_tol = np.cos(angle_tol)
+    # Chunks keep the (points x faces) slack matrix small on large batches.
+    for lo in range(0, len(flat_p), 4096):
+        pc, uc = flat_p[lo:lo + 4096], flat_u[lo:lo + 4096]
+        slack = b[None] - pc @ a.T
+        d = slack.min(axis=1)
+        active = slack <= np.maximum(d, 0.0)[:, None] + distance_tol
+        cos = np.where(active, uc @ a.T, -np.inf).max(axis=1)
+        angle = np.arccos(np.clip(cos, -1.0, 1.0))
+        # Off every active face by more than the tolerance: it may still lie
+        # in the cone between them (an edge or vertex contact).
+        for i in np.nonzero((cos < cos_tol) & (active.sum(axis=1) > 1))[0]:
+            cols = a[active[i]].T
+            w, _ = nnls(cols, uc[i])
+            v = cols @ w
+            nv = np.linalg.norm(v)
+            angle[i] = (np.arccos(np.clip(v @ uc[i] / nv, -1.0, 1.0)) if nv > 0
+                        else np.pi / 2)
+        dist[lo:lo + len(pc)] = np.abs(d)
+        ang[lo:lo + len(pc)] = angle
+    dist = np.where(mask, dist.reshape(n, m), 0.0)
+    ang = np.where(mask, ang.reshape(n, m), 0.0)
+    ok = np.all((dist <= distance_tol) & (ang <= angle_tol), axis=1)
+    return HullAgreement(on_hull=ok, offset=dist.max(axis=1, initial=0.0),
+                         angle=ang.max(axis=1, initial=0.0))
 
 
 def build_model(mesh, num_contacts: int, *, friction: float, mass: Optional[float] = None,
@@ -1439,6 +1539,7 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
     if batch_size is not None and (int(batch_size) != batch_size or batch_size < 1):
         raise ValueError(f"batch_size must be a positive integer, got {batch_size}")
     rng = np.random.default_rng(seed)
+    mesh = load_mesh(mesh)    # once: the model and the hull test below share it
     if hand is None:
         points, normals, mask = _as_grasps(grasps, mask)
         n, m, _ = points.shape
@@ -1534,13 +1635,24 @@ def simulate(mesh, grasps, *, hand=None, friction: float, mask=None, mass: Optio
                         balance_tol=float(defaults.VALIDATE_LP_BALANCE_TOL))
     if hand is None:
         settings.update(mode="fingertips", start_gap=START_GAP_REL * settings["fingertip_radius"])
+    agree = HullAgreement(None, None, None)
+    if points is not None:
+        _, hull, extent, _, _ = _object_of(mesh, friction, mass)
+        dist_tol = float(defaults.VALIDATE_ON_HULL_DIST_REL) * extent
+        angle_tol = float(defaults.VALIDATE_ON_HULL_ANGLE)
+        agree = contacts_on_hull(hull, points, normals, mask, distance_tol=dist_tol,
+                                 angle_tol=angle_tol)
+        settings.update(on_hull_distance_tol=dist_tol, on_hull_angle_tol=angle_tol,
+                        off_hull_grasps=int(np.sum(~agree.on_hull)))
     return ValidationResult(success=success, displacement=disp, rotation=rot,
                             squeeze_displacement=s_disp, squeeze_rotation=s_rot, held=held,
                             settings=settings, wall_time=time.perf_counter() - t0,
                             squeeze_forces=sq.forces * settings["squeeze_force"],
                             balanced=np.asarray(sq.balanced, bool),
                             squeeze_residual=np.asarray(sq.residual, np.float64),
-                            squeeze_margin=np.asarray(sq.margin, np.float64))
+                            squeeze_margin=np.asarray(sq.margin, np.float64),
+                            on_hull=agree.on_hull, hull_offset=agree.offset,
+                            hull_angle=agree.angle)
 
 
 def protocol_lines(settings: dict) -> list:
@@ -1567,6 +1679,11 @@ def protocol_lines(settings: dict) -> list:
                           "margin per unit of the strongest finger's",
                 "edge": ", maximising the least edge weight per unit total normal force"
                 }.get(s.get("squeeze_objective"), "")
+    flag = ""
+    if "on_hull_distance_tol" in s:
+        flag = (f"; grasps with a contact > {1e3 * float(s['on_hull_distance_tol']):.3g} mm "
+                f"inside it or a normal > {np.degrees(float(s['on_hull_angle_tol'])):.3g} deg "
+                f"off its normals are flagged on_hull = False, untested")
     return [
         f"squeeze ({how}): strongest finger {float(s['squeeze_force']):.3g} N = "
         f"{float(s['squeeze_ratio']):g} x m g (mass {float(s['mass']):.3g} kg), "
@@ -1582,6 +1699,6 @@ def protocol_lines(settings: dict) -> list:
         f"{float(s['friction']):g} (torsional {float(s['friction_torsional']):g}, rolling "
         f"{float(s['friction_rolling']):g}), solref {_fmt(s['solref'])}, "
         f"solimp {_fmt(s['solimp'])}, margin {float(s['margin']):g}, gap {float(s['gap']):g}; "
-        f"object: convex hull ({s['hull_vertices']} vertices); Newton up to "
+        f"object: convex hull ({s['hull_vertices']} vertices{flag}); Newton up to "
         f"{s['solver_iterations']} iterations",
     ]
