@@ -51,6 +51,13 @@ jax.config.update("jax_enable_x64", True)
 # whole run turns each repeat into a disk load.  It lives under pytest's cache
 # folder of the checkout, so a fresh clone starts empty; the environment
 # variables carry it into subprocesses.
+# The library's own caches (exported programs, OWS samples, SDF grids, the
+# CUDA handler: $XDG_CACHE_HOME/gqjax, or $GQJAX_CACHE_DIR) go there too, so
+# the suite never writes into the user's home.  A CUDA handler the user built
+# is still found first beside the installed extension (cuda_build).
+_TEST_CACHE = Path(__file__).resolve().parents[1] / ".pytest_cache"
+os.environ["XDG_CACHE_HOME"] = str(_TEST_CACHE / "xdg")
+os.environ.pop("GQJAX_CACHE_DIR", None)
 os.environ.setdefault(
     "JAX_COMPILATION_CACHE_DIR",
     str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax-compilation"))

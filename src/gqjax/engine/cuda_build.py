@@ -7,9 +7,10 @@ It comes from one of two places, first found wins:
 1. ``gqjax/_engine_cuda.so``, built by ``pip install .`` when CMake finds a
    CUDA compiler (a CUDA toolkit's ``nvcc``, ``$CUDACXX``, or the
    ``nvidia-cuda-nvcc`` pip package in the build environment);
-2. a per-user cache (``$GQJAX_CACHE_DIR`` or ``~/.cache/gqjax``), built here
-   on first use with the ``nvcc`` of ``pip install "gqjax[cuda]"`` (the
-   ``nvidia-cuda-nvcc`` wheel), for the GPU's own architecture.  A pip
+2. a per-user cache (``$GQJAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/gqjax``,
+   default ``~/.cache/gqjax``), built here on first use with the ``nvcc``
+   of ``pip install "gqjax[cuda]"`` (the ``nvidia-cuda-nvcc`` wheel), for
+   the GPU's own architecture.  A pip
    install cannot use a compiler that its own extras bring (the build runs
    before they are installed), hence this second path.
 
@@ -93,8 +94,10 @@ def installed_library() -> Optional[Path]:
 
 
 def _cache_dir() -> Path:
+    # The same root as the library's other caches (runtime.default_cache_dir).
     root = os.environ.get("GQJAX_CACHE_DIR") or os.path.join(
-        os.path.expanduser("~"), ".cache", "gqjax")
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
+        "gqjax")
     return Path(root) / "cuda"
 
 
