@@ -24,8 +24,14 @@
    squeeze's with the other LP objective (``--squeeze-objective``: "finger",
    the default, or "edge", see ``gqjax.sim.validate.balanced_squeeze``) with
    ``--compare-objective``; per grasp also the squeeze's weakest finger (per
-   unit of the strongest) and its total normal force (m g). Nothing here is
-   tuned: the simulator is not fitted to the metric.
+   unit of the strongest) and its total normal force (m g). The rates,
+   deciles and correlations count the grasps the simulation tests, those
+   whose contacts lie on the simulated convex hull
+   (``ValidationResult.on_hull``; a contact in a concavity or inside an open
+   mesh has its fingertip touch the hull instead); ``all_grasps`` and
+   ``metrics_all_grasps`` count every grasp. The top decile is each
+   object's own (Q1's scale differs between objects), pooled rows join
+   them. Nothing here is tuned: the simulator is not fitted to the metric.
 2. **Throughput.** ``simulate`` end to end (model build, squeeze LP,
    transfer, MJX) on ``--throughput`` random box grasps in chunks of
    ``--batch``, warm (after one call of the same shapes): validations/s =
@@ -172,6 +178,9 @@ def compare(values, success, worst):
     for name, v in values.items():
         if v is None:
             continue
+        if len(v) == 0:      # no grasp tested (all off the hull)
+            rep[name] = dict(spearman_success=None, spearman_neg_displacement=None, deciles=[])
+            continue
         finite = np.isfinite(v)
         v = np.where(finite, v, np.min(v[finite]) - 1.0 if finite.any() else -1.0)
         rep[name] = dict(spearman_success=spearman(v, success.astype(float)),
@@ -227,14 +236,18 @@ def summarize(per_grasp):
     s = per_grasp["success"]
     worst = per_grasp["worst_displacement"]
     vals = {k: per_grasp.get(k) for k in METRICS}
+    # The targets and correlations count the grasps the simulation tests
+    # (contacts on the simulated hull); "all_grasps" / "metrics_all_grasps"
+    # count every grasp as simulated.
+    tested = per_grasp.get("on_hull")
+    on = np.ones(len(s), bool) if tested is None else np.asarray(tested, bool)
+    top = per_grasp.get("top_decile")
     rep = dict(grasps=int(len(s)), success_rate=float(np.mean(s)),
                squeeze_failures=float(np.mean(per_grasp["squeeze_failed"])),
                balanced=float(np.mean(per_grasp["balanced"])),
-               metrics=compare(vals, s, worst))
-    # The targets count the grasps the simulation tests (contacts on the
-    # simulated hull); "all_grasps" counts every grasp as simulated.
-    tested = per_grasp.get("on_hull")
-    top = per_grasp.get("top_decile")
+               metrics=compare({k: None if v is None else v[on] for k, v in vals.items()},
+                               s[on], worst[on]),
+               metrics_all_grasps=compare(vals, s, worst))
     if vals["q1"] is not None:
         rep.update(targets(vals["q1"], s, tested, top))
         rep["all_grasps"] = targets(vals["q1"], s, None, per_grasp.get("top_decile_all"))

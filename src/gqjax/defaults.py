@@ -660,9 +660,9 @@ VALIDATE_HULL_WELD_REL = 1e-5
 # vertex, where a fingertip sphere's contact normal can be any of them).
 # Elsewhere (a concavity, the inside of an open can) the fingertip touches
 # another surface than the grasp's, so the outcome says nothing about the
-# grasp: on the shared meshes (160 random 4-contact grasps each,
-# benchmarks/results/validate_cpu_random160.json) every non-force-closure
-# grasp that "held" (6 of 960) had such a contact.
+# grasp: on the box and the shared meshes (160 random 4-contact grasps
+# each, benchmarks/results/validate_cpu_meshes.json) all 6 of the 596
+# non-force-closure grasps that "held" had such a contact.
 VALIDATE_ON_HULL_DIST_REL = 0.005
 VALIDATE_ON_HULL_ANGLE = 0.17453292519943295   # 10 degrees
 # Balanced squeeze (gqjax.sim.validate.balanced_squeeze): contact forces are
