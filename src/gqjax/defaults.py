@@ -335,6 +335,23 @@ INIT_APPROACH_MIN = 1e-9
 # centre still gets a non-zero offset.
 INIT_DEPTH_MIN_REL = 1e-3
 
+# --- Random closed hands (gqjax.plan.hand_sampling) ----------------------------
+# Closing a finger (and backing the open hand out of the object) scans its one
+# parameter at CLOSE_COARSE_STEPS evenly spaced values, then bisects the first
+# interval where contact begins CLOSE_BISECT_STEPS times.  A fingertip of the
+# built-in 3-finger hand sweeps about 0.19 m over its closing range, so 32
+# values are ~6 mm apart (thinner walls than that could be crossed between two
+# values; the validity test still flags the penetration), and 20 bisections
+# leave 6 mm / 2^20 = 6 nm -- far below the touch tolerance
+# (CONTACT_TOL_REL * size, 0.47 mm on the 23 mm lemon).
+CLOSE_COARSE_STEPS = 32
+CLOSE_BISECT_STEPS = 20
+# The open hand is backed out along its approach axis by at most this many
+# object sizes (the seeds put the grasp centre inside the object, at most one
+# size from its surface; the hand's own reach about its grasp centre is below
+# the object's size for every mesh the hand can grasp).
+CLOSE_RETREAT_MAX_REL = 4.0
+
 
 # --- Hand loading (gqjax.hands.loader) ---------------------------------------
 # When the approach axis is guessed from the mid-range fingertips, a mean tip

@@ -3,7 +3,10 @@
 * :func:`plan_contacts` -- fingertip contacts moving freely on the surface
   (:mod:`gqjax.plan.contact_planner`);
 * :func:`plan_hand` -- a MuJoCo MJCF hand driven through MJX forward
-  kinematics (:mod:`gqjax.plan.hand_planner`).
+  kinematics (:mod:`gqjax.plan.hand_planner`);
+* :func:`sample_closed_hands` -- the hand planner's random baseline: random
+  wrist poses with the fingers closed to first contact (GraspIt!'s
+  autoGrasp; :mod:`gqjax.plan.hand_sampling`).
 
 Both ascend the engine's signed Ferrari-Canny quality, all seeds in one
 batch: the contact planner by default with a bundle trust-region ascent and
@@ -16,8 +19,10 @@ with optax's Adam.
 from gqjax.plan.contact_planner import (DISTINCT_TOL_REL, PlanResult, distinct_grasps,
                                         grasp_distance, plan_contacts)
 from gqjax.plan.hand_planner import HandPlanResult, plan_hand
+from gqjax.plan.hand_sampling import ClosedHandGrasps, sample_closed_hands
 
 __all__ = [
+    "ClosedHandGrasps",
     "DISTINCT_TOL_REL",
     "HandPlanResult",
     "PlanResult",
@@ -25,4 +30,5 @@ __all__ = [
     "grasp_distance",
     "plan_contacts",
     "plan_hand",
+    "sample_closed_hands",
 ]
