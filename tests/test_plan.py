@@ -386,8 +386,8 @@ def test_hand_planner_end_to_end(hand_planned):
     # Per-grasp penetration (raw, metres) and limit violations are reported.
     pen = np.asarray(r.penetration_depth)
     assert pen.shape == (SEEDS,) and (pen >= 0).all()
-    # Valid: at most the tolerance beyond the tolerance-free penalty's zero.
-    assert (pen[valid] <= 2 * HP.PENETRATION_TOL_REL * pm.size + 1e-9).all()
+    # Valid: no sphere deeper than the tolerance.
+    assert (pen[valid] <= HP.PENETRATION_TOL_REL * pm.size * (1 + 1e-5)).all()
     assert (np.asarray(r.penetration) <= pen + 1e-12).all()
     assert (np.asarray(r.limit_violation)[valid] <= gqjax.defaults.LIMIT_TOL_REL).all()
     # The planner improves on its initial configurations.

@@ -166,8 +166,11 @@ def _hand_one(surface, grid, ha, mx, d0, w: HandWeights, pos, quat, u):
     penalty = (w.contact * jnp.sum(jnp.abs(gap)) / size
                + w.penetration * jnp.sum(depth) / size
                + w.limits * (jnp.sum(lim) + tend_sum))
+    # ``depth`` is already the penetration beyond the tolerance: valid when
+    # none is left (a sphere sunk at most ``penetration_tol``; comparing
+    # ``depth`` with the tolerance again let spheres sink twice as deep).
     valid = ((jnp.max(jnp.abs(gap)) <= w.contact_tol)
-             & (jnp.max(depth, initial=0.0) <= w.penetration_tol)
+             & (jnp.max(depth, initial=0.0) <= 0.0)
              & (jnp.max(lim, initial=0.0) <= defaults.LIMIT_TOL_REL)
              & (tend_sum <= defaults.LIMIT_TOL_REL))
     aux = dict(point=pr.point, normal=pr.normal, face=pr.face, gap=gap,
