@@ -310,9 +310,10 @@ DEDUP_RADIUS_SLACK_REL = 1e-12
 
 # --- Hand planner (gqjax.plan.hand_planner) ----------------------------------
 # A fingertip touches when |d - r| <= CONTACT_TOL_REL * size, and a collision
-# sphere may sink PENETRATION_TOL_REL * size into the object before it is
-# penalised or flagged: the SDF grid interpolates linearly between nodes, so
-# values near the surface carry an error of a fraction of a cell.
+# sphere may sink PENETRATION_TOL_REL * size into the object before the seed
+# is flagged (not valid): the SDF grid interpolates linearly between nodes, so
+# values near the surface carry an error of a fraction of a cell.  The
+# planner's penetration penalty itself starts at zero depth.
 CONTACT_TOL_REL = 0.02
 PENETRATION_TOL_REL = 0.02
 # Joint-limit (and tendon-limit) violations below this fraction of the range

@@ -8,7 +8,7 @@ their inward normals ``n_i`` (:func:`gqjax.geometry.surface.project`).  The obje
 of every seed, all seeds in one batch, is
 
     J = Q(p, n) - w_c   * sum_i |d(s_i) - r_i| / size           (touch)
-                - w_pen * sum_k relu(rho_k - phi(c_k) - tol) / size  (no penetration)
+                - w_pen * sum_k relu(rho_k - phi(c_k)) / size        (no penetration)
                 - w_lim * sum_j [relu(u_j - 1) + relu(-u_j)]     (joint limits)
                 - w_lim * sum_t tendon-limit violation / range_t  (joint couplings)
 
@@ -18,7 +18,11 @@ the host with winding-number signs, so open meshes work), ``c_k, rho_k`` the
 collision spheres, and ``u_j`` the joints normalised to their range.  The
 penalties are exact (linear): above finite weights their minimisers touch,
 do not penetrate and respect the limits, where squared penalties would leave
-a residual.  Q, the engine's signed Ferrari-Canny quality at the projected
+a residual.  The penetration penalty starts at zero depth; its tolerance
+(``PENETRATION_TOL_REL``, for the SDF grid's interpolation error) only
+decides validity.  (Starting the penalty at the tolerance let the ascent
+sink links that deep for free: 1.16 mm on the shared can, 0.70 mm with the
+penalty from zero; 64 seeds x 100 steps.)  Q, the engine's signed Ferrari-Canny quality at the projected
 contacts, is the potential quality of the grasp the fingertips are reaching
 for; it equals the grasp's quality once they touch.
 
@@ -153,6 +157,7 @@ def _hand_one(surface, grid, ha, mx, d0, w: HandWeights, pos, quat, u):
     pr = jax.vmap(lambda s: surface_lib.project(surface, s))(pose.tips)
     gap = pr.distance - ha.tip_radius
     phi = jax.vmap(lambda c: surface_lib.sdf(grid, c))(pose.spheres)
+    raw = jax.nn.relu(ha.sphere_radius - phi)
     depth = jax.nn.relu(ha.sphere_radius - phi - w.penetration_tol)
     lim = jnp.where(ha.limited, jax.nn.relu(u - 1.0) + jax.nn.relu(-u), 0.0)
     q_j = _joints(ha, u)
@@ -164,7 +169,7 @@ def _hand_one(surface, grid, ha, mx, d0, w: HandWeights, pos, quat, u):
     else:
         tend_sum = jnp.zeros((), u.dtype)
     penalty = (w.contact * jnp.sum(jnp.abs(gap)) / size
-               + w.penetration * jnp.sum(depth) / size
+               + w.penetration * jnp.sum(raw) / size
                + w.limits * (jnp.sum(lim) + tend_sum))
     # ``depth`` is already the penetration beyond the tolerance: valid when
     # none is left (a sphere sunk at most ``penetration_tol``; comparing
@@ -175,7 +180,7 @@ def _hand_one(surface, grid, ha, mx, d0, w: HandWeights, pos, quat, u):
              & (tend_sum <= defaults.LIMIT_TOL_REL))
     aux = dict(point=pr.point, normal=pr.normal, face=pr.face, gap=gap,
                depth=jnp.max(depth, initial=0.0), tips=pose.tips, qpos=pose.qpos, wrist=wrist,
-               raw_depth=jnp.max(jax.nn.relu(ha.sphere_radius - phi), initial=0.0),
+               raw_depth=jnp.max(raw, initial=0.0),
                limit=jnp.max(lim, initial=0.0) + tend_sum)
     return penalty, valid, aux
 
