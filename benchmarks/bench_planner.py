@@ -31,10 +31,18 @@ shared meshes (``../shared/meshes``, when present) and built-in objects.
 The torque scale is ``"radius"`` (1 / the object's size about its centre
 of mass), so Q is dimensionless and the object's units do not matter.
 
-The hand planner (three-finger hand vs random hand poses and random
-contacts at equal wall time, as before) runs with ``--no-contacts``
+The hand planner (three-finger hand vs random hand poses, random closed
+hands and random contacts at equal wall time) runs with ``--no-contacts``
 (``--quick`` for CPU; see ``hand_main``), writing
-results/planner_hand[_quick].json.
+results/planner_hand[_quick].json (``--name`` for another name).  "Random
+closed hands" is GraspIt!'s random baseline
+(:func:`gqjax.plan.sample_closed_hands`: the planner's initial wrist poses,
+the open hand backed out of contact along its approach axis, every finger
+closed until first contact), kept when valid (the planner's test) and in
+force closure; per mesh its best and median FC Q, FC/s and distinct FC/s.
+The hand rows also report the planned seeds' penetration (mm, SDF grid,
+all and valid seeds) and why invalid seeds fail (touch / penetration /
+limits).
 
 Usage:
   python benchmarks/bench_planner.py --quick          # CPU, blob, 3 contacts, ~5 min
@@ -71,7 +79,7 @@ import gqjax  # noqa: E402
 from gqjax import defaults, hands
 from gqjax.geometry import surface as surface_lib
 from gqjax.plan import (DISTINCT_TOL_REL, ascent, distinct_grasps, local_surface,  # noqa: E402
-                        plan_contacts, plan_hand)
+                        plan_contacts, plan_hand, sample_closed_hands)
 from gqjax.plan import contact_planner as CP  # noqa: E402
 from gqjax.plan import hand_planner as HP  # noqa: E402
 
@@ -847,6 +855,56 @@ def _h_random_hand_search(prepared, hand, model, S, budget_s, seed, run, grid, d
     return _h_search_loop(draw, budget_s, prepared.size, keep_points=True)
 
 
+def _h_closed_hand_search(prepared, hand, model, S, budget_s, seed, grid):
+    """Random closed hands (:func:`gqjax.plan.sample_closed_hands`: the
+    planner's initial wrist poses, the open hand backed out of contact, each
+    finger closed to first contact) for ``budget_s``; ok = valid and force
+    closure, as the planner's."""
+    fc_vals = []
+
+    def draw(i):
+        r = sample_closed_hands(prepared, hand, model, num_samples=S, key=seed + i,
+                                sdf_grid=grid)
+        v = np.asarray(r.quality.value, np.float64)
+        ok = np.asarray(r.force_closure, bool)
+        fc_vals.append(v[ok])
+        return np.where(np.isfinite(v), v, -np.inf), ok, r.points
+    out = _h_search_loop(draw, budget_s, prepared.size, keep_points=True)
+    fv = np.concatenate(fc_vals) if fc_vals else np.zeros(0)
+    out["median_fc"] = float(np.median(fv)) if len(fv) else None
+    out["fc_fraction"] = out["force_closure"] / max(out["evaluated"], 1)
+    out["distinct_fc_per_s"] = out["distinct_per_s"]
+    return out
+
+
+def _h_penetration_mm(res):
+    """Raw penetration (SDF grid, tolerance not subtracted) of the planned
+    seeds, in mm: all seeds and the valid ones."""
+    pd = np.asarray(res.penetration_depth, np.float64) * 1000.0
+    valid = np.asarray(res.valid, bool)
+    qs = (0.5, 0.9, 0.99, 1.0)
+
+    def stats(x):
+        if not len(x):
+            return None
+        return {"max": float(x.max()), "mean": float(x.mean()),
+                **{f"q{int(100 * q)}": float(np.quantile(x, q)) for q in qs[:-1]},
+                "over_1mm": int(np.sum(x > 1.0)), "count": int(len(x))}
+    return {"all": stats(pd), "valid": stats(pd[valid])}
+
+
+def _h_invalid_reasons(res, size):
+    """Why seeds are not valid: how many fail the touch, the penetration and
+    the limit tests (a seed may fail several)."""
+    gap = np.max(np.abs(np.asarray(res.contact_gap, np.float64)), axis=1)
+    pen = np.asarray(res.penetration, np.float64)
+    lim = np.asarray(res.limit_violation, np.float64)
+    return {"touch_fail": int(np.sum(gap > HP.CONTACT_TOL_REL * size)),
+            "penetration_fail": int(np.sum(pen > 0)),
+            "limit_fail": int(np.sum(lim > defaults.LIMIT_TOL_REL)),
+            "max_gap_mm_median": float(np.median(gap) * 1000)}
+
+
 def _h_hand_weights(prepared, dt):
     size = prepared.size
     return HP.HandWeights(contact=jnp.asarray(1.0, dt), penetration=jnp.asarray(1.0, dt),
@@ -907,8 +965,11 @@ def hand_main(argv=None):
     ap.add_argument("--budget", type=float, default=None,
                     help="total wall-clock budget in s (default 140 full, 110 quick); "
                          "planners get per-object time caps so the run ends in time")
+    ap.add_argument("--name", default=None,
+                    help="result name (default planner_hand[_quick])")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
+    loadavg_start = _loadavg()
 
     quick = args.quick
     seeds = args.seeds or (16 if quick else 4096)
@@ -955,6 +1016,7 @@ def hand_main(argv=None):
                   sdf_grid=grids[n0])
         _h_random_hand_search(prepared[n0], hand, models[n0], batch, 0.0, 0, run_rhand,
                            grids[n0], dt)
+        _h_closed_hand_search(prepared[n0], hand, models[n0], batch, 0.0, 0, grids[n0])
     compile_s = time.perf_counter() - t_c
     dev = environment()
     print(f"compiled in {compile_s:.1f} s on {dev['device']}", flush=True)
@@ -964,7 +1026,7 @@ def hand_main(argv=None):
     # (random contacts, random hand poses); the 0.8 leaves room for
     # deduplication and host overhead.
     left = budget - (time.perf_counter() - t_start)
-    legs_per_object = 2 * int(do_c) + 3 * int(do_h)
+    legs_per_object = 2 * int(do_c) + 4 * int(do_h)
     legs = len(names) * legs_per_object
     cap = max(0.8 * left / max(legs, 1), 0.5)
     if quick:
@@ -1005,6 +1067,19 @@ def hand_main(argv=None):
             rnd_c = _h_random_search(pm, model, m, hres.wall_time, 400 + i, run_random)
             rnd_h = _h_random_hand_search(pm, hand, model, batch, hres.wall_time, 500 + i,
                                        run_rhand, grids[n], dt)
+            rnd_ch = _h_closed_hand_search(pm, hand, model, batch, hres.wall_time, 600 + i,
+                                           grids[n])
+            hs["penetration_mm"] = _h_penetration_mm(hres)
+            hs["invalid_reasons"] = _h_invalid_reasons(hres, pm.size)
+            hs["fc_valid_fraction"] = hs["fc_valid"] / h_seeds
+            hs["fc_per_s"] = hs["fc_valid"] / hres.wall_time
+            hs["closed_random_hand_best_same_time"] = rnd_ch["best"]
+            hs["best_over_closed_random_hand_best"] = _h_ratio(hs["best"], rnd_ch["best"])
+            hs["median_over_closed_random_hand_best"] = _h_ratio(hs["median"], rnd_ch["best"])
+            row["closed_random_hand"] = {k: v for k, v in rnd_ch.items()
+                                         if not k.startswith("trace")}
+            tr.update({"chand_t": np.asarray(rnd_ch["trace_t"]),
+                       "chand_best": np.asarray(rnd_ch["trace_best"])})
             hs["random_contacts_best_same_time"] = rnd_c["best"]
             hs["random_hand_best_same_time"] = rnd_h["best"]
             hs["median_over_random_hand_best"] = _h_ratio(hs["median"], rnd_h["best"])
@@ -1029,7 +1104,8 @@ def hand_main(argv=None):
         print(f"  {n}: done ({time.perf_counter() - t_start:.0f} s)", flush=True)
 
     tag = "_quick" if quick else ""
-    png = RESULTS / f"planner_convergence{tag}.png"
+    png = RESULTS / (f"{args.name}_convergence.png" if args.name
+                     else f"planner_convergence{tag}.png")
     _h_plot(traces, png, m)
     if os.environ.get("OUT"):
         Path(os.environ["OUT"]).mkdir(parents=True, exist_ok=True)
@@ -1044,10 +1120,11 @@ def hand_main(argv=None):
                    "distinct_tol_rel": DISTINCT_TOL_REL, "faces_padded_to": F_pad,
                    "dtype": str(dt), "compile_s": compile_s, "budget_s": budget,
                    "per_run_time_cap_s": cap},
+        "loadavg_start": loadavg_start, "loadavg_end": _loadavg(),
         "results": rows, "skipped_for_budget": skipped, "plot": str(png),
         "total_wall_s": time.perf_counter() - t_start,
     }
-    js = write_result(f"planner_hand{tag}", result)
+    js = write_result(args.name or f"planner_hand{tag}", result)
     _h_print_table(rows, result)
     if skipped:
         print(f"skipped (budget): {', '.join(skipped)}")
@@ -1076,6 +1153,10 @@ def _h_plot(traces, path, m):
             ax.step(tr["rhand_t"], np.where(np.isfinite(tr["rhand_best"]), tr["rhand_best"],
                                             np.nan), where="post", color="0.5", lw=1,
                     label="random 3-finger poses: best valid Q")
+        if "chand_t" in tr:
+            ax.step(tr["chand_t"], np.where(np.isfinite(tr["chand_best"]), tr["chand_best"],
+                                            np.nan), where="post", color="tab:red", lw=1,
+                    label="random closed 3-finger hands: best valid FC Q")
         if "hand_t" in tr:
             ax.plot(tr["hand_t"], tr["hand_median_valid"],
                     label="3-finger: median of seeds' best valid Q")
@@ -1120,7 +1201,9 @@ def _h_print_table(rows, result):
     if any("hand" in r for r in rows):
         print("three-finger hand planner vs random hand poses / random contacts (same wall clock):")
         hdr = (f"{'mesh':9s} {'t(s)':>6s} {'steps':>5s} {'valid%':>6s} {'median':>7s} "
-               f"{'rnd hand':>8s} {'rnd cont':>8s} {'med/rH':>7s} {'med/rC':>7s} {'dist/s':>8s}")
+               f"{'rnd hand':>8s} {'rnd cont':>8s} {'med/rH':>7s} {'med/rC':>7s} {'dist/s':>8s} "
+               f"{'FC%':>5s} {'pen mm':>6s} {'cl best':>7s} {'cl med':>7s} {'cl FC/s':>7s} "
+               f"{'cl d/s':>7s}")
         print(hdr)
         print("-" * len(hdr))
         for r in rows:
@@ -1133,7 +1216,13 @@ def _h_print_table(rows, result):
                   f"{_h_f(h['random_contacts_best_same_time'], '8.4f')} "
                   f"{_h_f(h['median_over_random_hand_best'], '7.2f')} "
                   f"{_h_f(h['median_over_random_contacts_best'], '7.2f')} "
-                  f"{h['distinct_per_s']:8.1f}")
+                  f"{h['distinct_per_s']:8.1f} {100 * h['fc_fraction']:5.1f} "
+                  f"{_h_f((h['penetration_mm']['valid'] or {}).get('max'), '6.3f')} "
+                  + (f"{_h_f(r['closed_random_hand']['best'])} "
+                     f"{_h_f(r['closed_random_hand']['median_fc'])} "
+                     f"{r['closed_random_hand']['fc_per_s']:7.1f} "
+                     f"{r['closed_random_hand']['distinct_per_s']:7.1f}"
+                     if 'closed_random_hand' in r else ""))
 
 
 if __name__ == "__main__":
