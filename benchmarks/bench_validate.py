@@ -12,7 +12,16 @@
      all ``--plan-seeds`` of them, best first; fingertip spheres);
    * ``hand``: the 3-finger hand planner's valid seeds (``gqjax.plan.plan_hand``
      with ``gqjax.hands.three_finger()``, of ``--hand-seeds``), simulated in
-     hand mode (``simulate(..., hand=...)``).
+     hand mode (``simulate(..., hand=...)``);
+   * ``random_hand``: random closed 3-finger hands that reach force closure
+     (``gqjax.plan.sample_closed_hands``: the planner's initial wrist poses,
+     backed out of contact, every finger closed to first contact; valid by
+     the planner's test and certified force closure), the first
+     ``--random-hand-grasps`` of them in sample order, simulated in hand mode
+     exactly like ``hand``.  Reported beside it (``hand_vs_random_hand``, per
+     object and pooled): the success rate of the planner's best
+     ``TOP_HAND`` (100, or all valid seeds if fewer) against the random
+     closed FC hands' and their ratio (issue 23's target: >= 2).
 
    Each grasp also gets Q1 (8-edge pyramids, L1), the exact-cone Q and
    Q_OWS (``gqjax.metrics.object_wrench_space.ows_quality``). Reported per object
@@ -67,7 +76,16 @@ import common  # noqa: E402
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 SHARED_MESHES = ("bottle", "can", "cereal", "lemon", "milk")
 METRICS = ("q1", "exact", "ows")
-SETS = ("random", "planned", "hand")
+SETS = ("random", "planned", "hand", "random_hand")
+# Planned hand grasps compared with random closed hands: the best TOP_HAND.
+TOP_HAND = 100
+
+
+def common_loadavg():
+    try:
+        return Path("/proc/loadavg").read_text().split()[:3]
+    except OSError:
+        return None
 
 
 def load_objects(names):
@@ -119,6 +137,66 @@ def planned_hand(mesh, seeds, steps, friction):
     res = plan_hand(mesh, hand, grasp_model(mesh, friction, 8), num_seeds=seeds, steps=steps,
                     key=0)
     return hand, res
+
+
+def random_closed_hands(mesh, count, friction, seed, batch=256, max_samples=16384):
+    """The first ``count`` random closed hands in force closure (sample order).
+
+    Returns ``(hand, grasps, stats)``: ``grasps`` a
+    :class:`gqjax.plan.ClosedHandGrasps` of the FC rows (at most ``count``),
+    ``stats`` how many were drawn and how many were valid / FC."""
+    from gqjax.geometry import surface as surface_lib
+    from gqjax.hands import three_finger
+    from gqjax.plan import sample_closed_hands
+
+    hand = three_finger()
+    pm = surface_lib.as_prepared(mesh)
+    grid = pm.sdf_grid()
+    model = grasp_model(mesh, friction, 8)
+    rows, drawn, n_valid, n_fc, i = [], 0, 0, 0, 0
+    t0 = time.perf_counter()
+    while n_fc < count and drawn < max_samples:
+        r = sample_closed_hands(pm, hand, model, num_samples=batch, key=seed + i, sdf_grid=grid)
+        i += 1
+        drawn += batch
+        fc = np.asarray(r.force_closure, bool)
+        n_valid += int(np.asarray(r.valid).sum())
+        n_fc += int(fc.sum())
+        rows.append(type(r)(*(np.asarray(x)[fc] if hasattr(x, "shape") and
+                              np.shape(x)[:1] == fc.shape else x for x in r)))
+    fields = {}
+    for name in rows[0]._fields:
+        v0 = getattr(rows[0], name)
+        if name == "quality":
+            fields[name] = type(v0)(*(np.concatenate([getattr(r.quality, f) for r in rows])[:count]
+                                      for f in v0._fields))
+        elif hasattr(v0, "shape"):
+            fields[name] = np.concatenate([getattr(r, name) for r in rows])[:count]
+        else:
+            fields[name] = v0
+    grasps = type(rows[0])(**fields)
+    stats = dict(drawn=drawn, valid=n_valid, force_closure=n_fc,
+                 fc_fraction=n_fc / drawn, kept=int(len(grasps.qpos)),
+                 sample_s=time.perf_counter() - t0)
+    return hand, grasps, stats
+
+
+def hand_vs_random(hand_pg, random_pg, top=TOP_HAND):
+    """Success of the planner's best ``top`` valid grasps (its rows come best
+    first) against random closed FC hands', and the ratio (target >= 2)."""
+    if hand_pg is None or random_pg is None:
+        return None
+    s_top = hand_pg["success"][:top]
+    s_rnd = random_pg["success"]
+    r_top = float(np.mean(s_top)) if len(s_top) else None
+    r_rnd = float(np.mean(s_rnd)) if len(s_rnd) else None
+    ratio = (r_top / r_rnd) if r_top is not None and r_rnd else None
+    return dict(planned_top=int(len(s_top)), planned_top_success=r_top,
+                planned_top_fc=int(np.sum(hand_pg["planner_fc"][:top])),
+                random_fc_hands=int(len(s_rnd)), random_fc_hand_success=r_rnd,
+                ratio=ratio, target_ratio=2.0,
+                meets_target=None if ratio is None else bool(ratio >= 2.0),
+                note=None if r_rnd else "random FC hands: no success (ratio undefined)")
 
 
 def metrics(mesh, points, normals, friction, wanted):
@@ -354,6 +432,11 @@ def main():
     ap.add_argument("--hand-seeds", type=int, default=None, help="hand planner seeds "
                     "(128; quick 16)")
     ap.add_argument("--hand-steps", type=int, default=None, help="(50; quick 20)")
+    ap.add_argument("--hand-max", type=int, default=None,
+                    help="simulate at most this many of the hand planner's valid seeds, best "
+                         "first (default all)")
+    ap.add_argument("--random-hand-grasps", type=int, default=None,
+                    help="random closed FC hands simulated (random_hand set; 100; quick 16)")
     ap.add_argument("--squeeze-mode", default="balanced", choices=("balanced", "equal"))
     ap.add_argument("--squeeze-objective", default=None, choices=("finger", "edge"),
                     help="balanced squeeze LP objective (default the library's, "
@@ -400,6 +483,7 @@ def main():
     plan_steps = args.plan_steps or (20 if q else 50)
     hand_seeds = args.hand_seeds or (16 if q else 128)
     hand_steps = args.hand_steps or (20 if q else 50)
+    random_hand_n = args.random_hand_grasps or (16 if q else TOP_HAND)
     tp = args.throughput if args.throughput is not None else (0 if q else 8192)
     repeats = args.repeats or (1 if q else 3)
     m, mu = args.contacts, args.friction
@@ -431,16 +515,22 @@ def main():
     except Exception:
         env["mujoco_mjx"] = None
     throughput, bd, pooled = None, None, {}
+    hvr = {}
+    loadavg_start = common_loadavg()
+    planner_q = {}
 
     def dump():
         payload = dict(benchmark="validate", issue=24, environment=env,
                        params=dict(vars(args), objects=list(objs), missing_objects=missing,
                                    sets=sets, grasps=n, plan_seeds=plan_seeds,
                                    plan_steps=plan_steps, hand_seeds=hand_seeds,
-                                   hand_steps=hand_steps, throughput=tp, metrics=wanted,
+                                   hand_steps=hand_steps, random_hand_grasps=random_hand_n,
+                                   top_hand=TOP_HAND, throughput=tp, metrics=wanted,
                                    repeats=repeats, squeeze_objective=objective),
                        protocol={k: validate.protocol_lines(v) for k, v in settings_seen.items()},
                        pooled=pooled, report=report, throughput=throughput, breakdown=bd,
+                       hand_vs_random_hand=hvr, loadavg_start=loadavg_start,
+                       loadavg_end=common_loadavg(),
                        timings=timings, skipped=skipped, settings=settings_seen,
                        total_s=time.perf_counter() - t_start)
         return payload, common.write_result(name, payload)
@@ -490,19 +580,42 @@ def main():
                 elif gset == "planned":
                     pts, nrm = planned_contacts(mesh, m, plan_seeds, plan_steps, mu)
                     grasps, hand = (pts, nrm), None
-                else:
+                elif gset == "hand":
                     hand, res = planned_hand(mesh, hand_seeds, hand_steps, mu)
                     # Only the planner's valid seeds (touching, not penetrating, in
                     # the joint limits) are grasps; a penetrating seed is ejected by
                     # the contact solver at its first step.
                     ok = np.asarray(res.valid, bool)
                     timings[key + "/valid_seeds"] = int(ok.sum())
+                    timings[key + "/fc_valid_seeds"] = int(
+                        (ok & np.asarray(res.quality.force_closure, bool)).sum())
+                    timings[key + "/seeds"] = int(len(ok))
+                    if args.hand_max is not None:
+                        # Rows come valid first, best first: the best valid ones.
+                        ok &= np.cumsum(ok) <= args.hand_max
                     if not ok.any():
                         timings[key + "/error"] = "no valid hand seed"
                         continue
                     grasps = type(res)(*(np.asarray(x)[ok] if hasattr(x, "shape") and
                                          np.shape(x)[:1] == ok.shape else x for x in res))
+                    timings[key + "/penetration_mm_max"] = float(
+                        np.max(np.asarray(grasps.penetration_depth)) * 1000)
                     pts, nrm = np.asarray(grasps.points), np.asarray(grasps.normals)
+                    planner_q[key] = (np.asarray(grasps.quality.value, np.float64),
+                                      np.asarray(grasps.quality.force_closure, bool))
+                elif gset == "random_hand":
+                    hand, grasps, rstats = random_closed_hands(mesh, random_hand_n, mu,
+                                                               args.seed + 7000)
+                    timings.update({f"{key}/{k}": v for k, v in rstats.items()})
+                    if len(grasps.qpos):
+                        timings[key + "/penetration_mm_max"] = float(
+                            np.max(np.asarray(grasps.penetration_depth)) * 1000)
+                    if not len(grasps.qpos):
+                        timings[key + "/error"] = "no random closed hand in force closure"
+                        continue
+                    pts, nrm = np.asarray(grasps.points), np.asarray(grasps.normals)
+                    planner_q[key] = (np.asarray(grasps.quality.value, np.float64),
+                                      np.asarray(grasps.quality.force_closure, bool))
             except Exception as e:  # a planner failing on one mesh is recorded, not fatal
                 timings[key + "/error"] = f"{type(e).__name__}: {e}"[:300]
                 continue
@@ -545,13 +658,31 @@ def main():
                 # Each object's own top decile (kept for the pooled rows).
                 pg["top_decile"] = top_decile(vals["q1"], pg["on_hull"])
                 pg["top_decile_all"] = top_decile(vals["q1"], np.ones(len(pts), bool))
+            if key in planner_q:
+                pg["planner_quality"], pg["planner_fc"] = planner_q[key]
             report[obj][gset] = dict(summarize(pg), per_grasp=pg)
             per_set.setdefault(gset, []).append(pg)
+            if gset in ("hand", "random_hand"):
+                h, rh = report[obj].get("hand"), report[obj].get("random_hand")
+                if h and rh:
+                    hvr[obj] = hand_vs_random(h["per_grasp"], rh["per_grasp"])
             dump()
 
     for gset, rows in per_set.items():
         keys = set.intersection(*(set(r) for r in rows))
         pooled[gset] = summarize({k: np.concatenate([r[k] for r in rows]) for k in keys})
+    # Pooled planned-top vs random-FC-hand: every object's top grasps and
+    # random FC hands together (objects with both sets only).
+    both = [o for o in hvr if hvr[o] is not None]
+    if both:
+        hvr["ALL"] = hand_vs_random(
+            {"success": np.concatenate([report[o]["hand"]["per_grasp"]["success"][:TOP_HAND]
+                                        for o in both]),
+             "planner_fc": np.concatenate([report[o]["hand"]["per_grasp"]["planner_fc"][:TOP_HAND]
+                                           for o in both])},
+            {"success": np.concatenate([report[o]["random_hand"]["per_grasp"]["success"]
+                                        for o in both])},
+            top=TOP_HAND * len(both))
 
     if args.breakdown_batch:
         bd = (dict(skipped="time budget") if late(0.85) else
@@ -607,6 +738,12 @@ def main():
             f"{k} {bd[k]['per_env_step_s']:.3g} s" for k in ("step", "step_no_contact",
                                                              "collision", "forward"))
               + " | split " + ", ".join(f"{k} {v:.0%}" for k, v in bd["split"].items()))
+    for obj, h in hvr.items():
+        if h:
+            print(f"{obj}: planned top-{h['planned_top']} hand success "
+                  f"{fmt(h['planned_top_success'])} vs random closed FC hands "
+                  f"({h['random_fc_hands']}) {fmt(h['random_fc_hand_success'])}: ratio "
+                  f"{fmt(h['ratio'])} (target >= 2)")
     if skipped:
         print("skipped (time budget): " + ", ".join(skipped))
     print(f"wrote {path}; total {payload['total_s']:.1f} s")
