@@ -585,14 +585,14 @@ def main():
                     # Only the planner's valid seeds (touching, not penetrating, in
                     # the joint limits) are grasps; a penetrating seed is ejected by
                     # the contact solver at its first step.
-                    ok = np.asarray(res.valid, bool)
+                    ok = np.array(res.valid, bool)
                     timings[key + "/valid_seeds"] = int(ok.sum())
                     timings[key + "/fc_valid_seeds"] = int(
                         (ok & np.asarray(res.quality.force_closure, bool)).sum())
                     timings[key + "/seeds"] = int(len(ok))
                     if args.hand_max is not None:
                         # Rows come valid first, best first: the best valid ones.
-                        ok &= np.cumsum(ok) <= args.hand_max
+                        ok = ok & (np.cumsum(ok) <= args.hand_max)
                     if not ok.any():
                         timings[key + "/error"] = "no valid hand seed"
                         continue
