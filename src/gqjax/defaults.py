@@ -348,9 +348,12 @@ INIT_DEPTH_MIN_REL = 1e-3
 CLOSE_COARSE_STEPS = 32
 CLOSE_BISECT_STEPS = 20
 # The open hand is backed out along its approach axis by at most this many
-# object sizes (the seeds put the grasp centre inside the object, at most one
-# size from its surface; the hand's own reach about its grasp centre is below
-# the object's size for every mesh the hand can grasp).
+# object sizes (size: the largest vertex distance from the centre).  Along any
+# line a point leaves the object's bounding sphere within 2 sizes, so a
+# collision sphere leaves within 2 sizes plus its radius; 4 leave room for
+# spheres up to 2 sizes wide.  A sample still in contact there is closed from
+# there (``retreat`` at the maximum); the validity test flags it if a sphere
+# sits deeper than the penetration tolerance.
 CLOSE_RETREAT_MAX_REL = 4.0
 
 
