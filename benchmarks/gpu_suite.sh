@@ -157,17 +157,17 @@ case "$STAGE" in
       # (4096 seeds), MJX validation
     run planner_contacts 150 python3 "$R/benchmarks/bench_planner.py" --gpu --no-anneal --budget 120
     run planner_hand 130 python3 "$R/benchmarks/bench_planner.py" --no-contacts --budget 110 \
-        --meshes lemon,box,bottle
+        --meshes lemon,box,bottle --name planner_hand_gpu
     run validate 250 python3 "$R/benchmarks/bench_validate.py" --batch 512 --backend mjx \
         --throughput 8192 --throughput-batch 4096 --repeats 2 --compare-equal --budget 220
     ;;
   k)  # stage K cut to about 7 minutes: both planners, MJX throughput on box grasps
-    run planner_contacts 110 python3 "$R/benchmarks/bench_planner.py" --gpu --no-anneal --budget 85
-    run planner_hand 110 python3 "$R/benchmarks/bench_planner.py" --no-contacts --budget 90 \
-        --meshes lemon,box
-    run validate 180 python3 "$R/benchmarks/bench_validate.py" --batch 512 --backend mjx \
+    run planner_contacts 100 python3 "$R/benchmarks/bench_planner.py" --gpu --no-anneal --budget 80
+    run planner_hand 170 python3 "$R/benchmarks/bench_planner.py" --no-contacts --budget 150 \
+        --meshes lemon --name planner_hand_gpu
+    run validate 160 python3 "$R/benchmarks/bench_validate.py" --batch 512 --backend mjx \
         --objects box --sets random --throughput 8192 --throughput-batch 4096 --repeats 1 \
-        --budget 150 --name validate_gpu_short
+        --budget 135 --name validate_gpu_short
     ;;
   t)  # the least for issues 23/24 (about 4 minutes): planner throughput, MJX validations/s
     run planner_contacts 75 python3 "$R/benchmarks/bench_planner.py" --gpu --no-anneal --budget 55
