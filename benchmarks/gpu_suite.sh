@@ -169,11 +169,13 @@ case "$STAGE" in
         --objects box --sets random --throughput 8192 --throughput-batch 4096 --repeats 1 \
         --budget 135 --name validate_gpu_short
     ;;
-  t)  # the least for issues 23/24 (about 4 minutes): planner throughput, MJX validations/s
-    run planner_contacts 75 python3 "$R/benchmarks/bench_planner.py" --gpu --no-anneal --budget 55
-    run validate 110 python3 "$R/benchmarks/bench_validate.py" --batch 512 --backend mjx \
-        --objects box --sets random --grasps 64 --throughput 8192 --throughput-batch 4096 \
-        --repeats 1 --budget 95 --name validate_gpu_short
+  t)  # the least for issues 23/24 (about 4.5 minutes): each throughput once
+    run planner_contacts 60 python3 "$R/benchmarks/bench_planner.py" --gpu --no-anneal --budget 45
+    run planner_hand 90 python3 "$R/benchmarks/bench_planner.py" --no-contacts --budget 75 \
+        --meshes lemon --name planner_hand_gpu
+    run validate 90 python3 "$R/benchmarks/bench_validate.py" --batch 512 --backend mjx \
+        --objects box --sets random --grasps 32 --throughput 8192 --throughput-batch 4096 \
+        --repeats 1 --budget 75 --name validate_gpu_short
     ;;
   H)  # issue 20: every workload, both sources, CPU baselines, the 10^7 batch
     run engine_gpu 540 python3 "$R/benchmarks/bench_engine_gpu.py" --repeats 3 --name engine_gpu
