@@ -242,3 +242,17 @@ def near_boundary_contacts(seed, m=4, cone=8):
         W, model = wrenches(p, n, float(lo))
         return p, n, model, W
     raise AssertionError("no bracketing grasp")  # pragma: no cover - fixed seeds
+
+
+def demo_hand_setup():
+    """The demo's hand set-up (configs/demo.yaml): the built-in cylinder
+    prepared, an L1 8-edge model (mu 0.5, radius torque scale, centre of
+    mass), the three-finger hand and the cylinder's SDF grid."""
+    from gqjax import hands
+    from gqjax.geometry import surface
+
+    mesh = surface.builtin_object("cylinder")
+    pm = surface.prepare_surface(mesh)
+    model = gqjax.GraspModel(friction=0.5, cone=8, norm="l1",
+                             torque_scale="radius").resolve(mesh, center="com")
+    return pm, model, hands.three_finger(), pm.sdf_grid()

@@ -10,21 +10,16 @@ import trimesh
 
 import gqjax
 from gqjax import defaults, hands
-from gqjax.geometry import surface as S
 from gqjax.plan import ClosedHandGrasps, sample_closed_hands
 from gqjax.plan import hand_sampling as HS
+from helpers import demo_hand_setup
 
 N = 8
 
 
 @pytest.fixture(scope="module")
 def setup():
-    mesh = S.builtin_object("cylinder")
-    pm = S.prepare_surface(mesh)
-    model = gqjax.GraspModel(friction=0.5, cone=8, norm="l1",
-                             torque_scale="radius").resolve(mesh, center="com")
-    hand = hands.three_finger()
-    grid = pm.sdf_grid()
+    pm, model, hand, grid = demo_hand_setup()
     r = sample_closed_hands(pm, hand, model, num_samples=N, key=0, sdf_grid=grid)
     return pm, model, hand, grid, r
 

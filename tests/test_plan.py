@@ -21,6 +21,7 @@ from gqjax.plan import ascent as A
 from gqjax.plan import contact_planner as CP
 from gqjax.plan import hand_planner as HP
 from gqjax.plan import local_surface as LS
+from helpers import demo_hand_setup
 
 SEEDS = 8
 
@@ -358,12 +359,7 @@ def hand_planned():
     loads them from the persistent compilation cache instead of compiling
     them again (the planner step is one of the suite's largest programs).
     """
-    mesh = S.builtin_object("cylinder")
-    pm = S.prepare_surface(mesh)
-    model = gqjax.GraspModel(friction=0.5, cone=8, norm="l1",
-                             torque_scale="radius").resolve(mesh, center="com")
-    hand = hands.three_finger()
-    grid = pm.sdf_grid()
+    pm, model, hand, grid = demo_hand_setup()
     r = plan_hand(pm, hand, model, num_seeds=SEEDS, steps=40, key=2, sdf_grid=grid)
     return pm, model, hand, grid, r
 
