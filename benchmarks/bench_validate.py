@@ -186,16 +186,26 @@ def hand_vs_random(hand_pg, random_pg, top=TOP_HAND):
     first) against random closed FC hands', and the ratio (target >= 2)."""
     if hand_pg is None or random_pg is None:
         return None
-    s_top = hand_pg["success"][:top]
-    s_rnd = random_pg["success"]
-    r_top = float(np.mean(s_top)) if len(s_top) else None
-    r_rnd = float(np.mean(s_rnd)) if len(s_rnd) else None
+
+    def rate(x):
+        return float(np.mean(x)) if len(x) else None
+
+    s_top, s_rnd = hand_pg["success"][:top], random_pg["success"]
+    # The grasps the simulation tests (contacts on the simulated hull).
+    t_top = np.asarray(hand_pg.get("on_hull", np.ones(len(hand_pg["success"]), bool)))[:top]
+    t_rnd = np.asarray(random_pg.get("on_hull", np.ones(len(s_rnd), bool)))
+    r_top, r_rnd = rate(s_top[t_top]), rate(s_rnd[t_rnd])
     ratio = (r_top / r_rnd) if r_top is not None and r_rnd else None
-    return dict(planned_top=int(len(s_top)), planned_top_success=r_top,
+    a_top, a_rnd = rate(s_top), rate(s_rnd)
+    return dict(planned_top=int(len(s_top)), planned_top_tested=int(t_top.sum()),
+                planned_top_success=r_top,
                 planned_top_fc=int(np.sum(hand_pg["planner_fc"][:top])),
-                random_fc_hands=int(len(s_rnd)), random_fc_hand_success=r_rnd,
+                random_fc_hands=int(len(s_rnd)), random_fc_hands_tested=int(t_rnd.sum()),
+                random_fc_hand_success=r_rnd,
                 ratio=ratio, target_ratio=2.0,
                 meets_target=None if ratio is None else bool(ratio >= 2.0),
+                all_grasps=dict(planned_top_success=a_top, random_fc_hand_success=a_rnd,
+                                ratio=(a_top / a_rnd) if a_top is not None and a_rnd else None),
                 note=None if r_rnd else "random FC hands: no success (ratio undefined)")
 
 
@@ -675,13 +685,12 @@ def main():
     # random FC hands together (objects with both sets only).
     both = [o for o in hvr if hvr[o] is not None]
     if both:
+        def joined(gset, key, top=None):
+            return np.concatenate([report[o][gset]["per_grasp"][key][:top] for o in both])
+
         hvr["ALL"] = hand_vs_random(
-            {"success": np.concatenate([report[o]["hand"]["per_grasp"]["success"][:TOP_HAND]
-                                        for o in both]),
-             "planner_fc": np.concatenate([report[o]["hand"]["per_grasp"]["planner_fc"][:TOP_HAND]
-                                           for o in both])},
-            {"success": np.concatenate([report[o]["random_hand"]["per_grasp"]["success"]
-                                        for o in both])},
+            {k: joined("hand", k, TOP_HAND) for k in ("success", "planner_fc", "on_hull")},
+            {k: joined("random_hand", k) for k in ("success", "on_hull")},
             top=TOP_HAND * len(both))
 
     if args.breakdown_batch:
@@ -741,9 +750,11 @@ def main():
     for obj, h in hvr.items():
         if h:
             print(f"{obj}: planned top-{h['planned_top']} hand success "
-                  f"{fmt(h['planned_top_success'])} vs random closed FC hands "
-                  f"({h['random_fc_hands']}) {fmt(h['random_fc_hand_success'])}: ratio "
-                  f"{fmt(h['ratio'])} (target >= 2)")
+                  f"{fmt(h['planned_top_success'])} ({h['planned_top_tested']} on the hull) "
+                  f"vs random closed FC hands {fmt(h['random_fc_hand_success'])} "
+                  f"({h['random_fc_hands_tested']} of {h['random_fc_hands']} on the hull): "
+                  f"ratio {fmt(h['ratio'])} (target >= 2; every grasp: "
+                  f"{fmt(h['all_grasps']['ratio'])})")
     if skipped:
         print("skipped (time budget): " + ", ".join(skipped))
     print(f"wrote {path}; total {payload['total_s']:.1f} s")
