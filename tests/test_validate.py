@@ -982,6 +982,12 @@ def test_contacts_on_hull_faces_edges_and_a_concavity():
     masked = validate.contacts_on_hull(hull, pts, normals[3:], np.array([[False, True]]), **tol)
     assert masked.on_hull[0] and masked.offset[0] < 1e-12
 
+    # A zero-area face (no normal) does not put the box's centre on its boundary.
+    sliver = trimesh.Trimesh(hull.vertices, np.vstack([hull.faces, [[0, 0, 1]]]), process=False)
+    centre = validate.contacts_on_hull(sliver, np.zeros((1, 1, 3)), np.array([[[1.0, 0, 0]]]),
+                                       **tol)
+    assert not centre.on_hull[0] and abs(centre.offset[0] - 0.03) < 1e-12
+
     # The L-block: a contact on the notch's inner wall is on the mesh but
     # 10 mm inside the hull that MuJoCo simulates.
     block = _l_block()

@@ -20,11 +20,10 @@ penalties are exact (linear): above finite weights their minimisers touch,
 do not penetrate and respect the limits, where squared penalties would leave
 a residual.  The penetration penalty starts at zero depth; its tolerance
 (``PENETRATION_TOL_REL``, for the SDF grid's interpolation error) only
-decides validity.  (Starting the penalty at the tolerance let the ascent
-sink links that deep for free: 1.16 mm on the shared can, 0.70 mm with the
-penalty from zero; 64 seeds x 100 steps.)  Q, the engine's signed Ferrari-Canny quality at the projected
-contacts, is the potential quality of the grasp the fingertips are reaching
-for; it equals the grasp's quality once they touch.
+decides validity (a penalty starting at the tolerance let the ascent sink
+links that deep for free).  Q, the engine's signed Ferrari-Canny quality at
+the projected contacts, is the potential quality of the grasp the
+fingertips are reaching for; it equals the grasp's quality once they touch.
 
 Parameters are normalised so one Adam learning rate serves all of them: the
 wrist position in object sizes, the quaternion as is (renormalised every

@@ -804,7 +804,12 @@ def contacts_on_hull(hull, points, normals, mask=None, *,
     p = np.where(mask[..., None], p, 0.0)
     u = np.where(mask[..., None], u, 0.0)
     a = np.asarray(hull.face_normals, np.float64)
-    b = np.einsum("fd,fd->f", a, np.asarray(hull.triangles_center, np.float64))
+    c = np.asarray(hull.triangles_center, np.float64)
+    # A zero-area face has no normal (trimesh gives 0): its "plane" would put
+    # every point on the boundary.
+    keep = np.linalg.norm(a, axis=1) > 0.5
+    a, c = a[keep], c[keep]
+    b = np.einsum("fd,fd->f", a, c)
     flat_p, flat_u = p.reshape(-1, 3), u.reshape(-1, 3)
     dist = np.empty(len(flat_p))
     ang = np.empty(len(flat_p))
