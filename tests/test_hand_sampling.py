@@ -10,6 +10,7 @@ import trimesh
 
 import gqjax
 from gqjax import defaults, hands
+from gqjax.plan import hand_planner as HP
 from gqjax.plan import ClosedHandGrasps, sample_closed_hands
 from gqjax.plan import hand_sampling as HS
 from helpers import demo_hand_setup
@@ -87,7 +88,7 @@ def test_closed_tips_touch_and_nothing_penetrates(setup):
     moved = np.asarray(r.stopped).all(axis=1) & (np.asarray(r.closure) > 0).all(axis=1)
     assert moved.any()
     assert (pen[moved] <= 1e-4 * size).all(), pen[moved]
-    assert (pen[valid] <= defaults.PENETRATION_TOL_REL * size).all()
+    assert (pen[valid] <= HP.penetration_tolerance(hand, size) * (1 + 1e-5)).all()
 
 
 def test_force_closure_rows_are_force_closure_by_the_engine(setup):

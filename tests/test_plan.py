@@ -41,6 +41,21 @@ def _brute_distance(mesh, points):
     return np.asarray(out)
 
 
+def _brute_penetration(mesh, hand, r):
+    """(S,) deepest collision-sphere penetration of a hand result, by
+    trimesh's signed distance (positive inside) at the returned poses."""
+    from mujoco import mjx
+
+    dt = r.wrist_pos.dtype
+    ha = hands.hand_arrays(hand, dt)
+    d0 = mjx.make_data(hand.mjx_model)
+    pose = jax.vmap(lambda p, q, j: hands.hand_forward(ha, hand.mjx_model, d0, p, q, j))(
+        r.wrist_pos, r.wrist_quat, r.joints)
+    c = np.asarray(pose.spheres, np.float64)
+    inside = trimesh.proximity.signed_distance(mesh, c.reshape(-1, 3)).reshape(c.shape[:2])
+    return np.max(np.maximum(np.asarray(hand.sphere_radius)[None] + inside, 0.0), axis=1)
+
+
 @pytest.fixture(scope="module")
 def obj():
     pm = S.prepare_surface(_open_cylinder())
@@ -382,14 +397,37 @@ def test_hand_planner_end_to_end(hand_planned):
     # Per-grasp penetration (raw, metres) and limit violations are reported.
     pen = np.asarray(r.penetration_depth)
     assert pen.shape == (SEEDS,) and (pen >= 0).all()
-    # Valid: no sphere deeper than the tolerance.
-    assert (pen[valid] <= HP.PENETRATION_TOL_REL * pm.size * (1 + 1e-5)).all()
+    # Valid: no sphere deeper than the hand's tolerance, by the exact
+    # distance (brute force here, against every triangle of the mesh).
+    tol = HP.penetration_tolerance(hand, pm.size)
+    assert (pen[valid] <= tol * (1 + 1e-5)).all()
+    np.testing.assert_allclose(pen, _brute_penetration(pm.mesh, hand, r), atol=2e-6)
     assert (np.asarray(r.penetration) <= pen + 1e-12).all()
     assert (np.asarray(r.limit_violation)[valid] <= gqjax.defaults.LIMIT_TOL_REL).all()
     # The planner improves on its initial configurations.
     hj = r.history["objective"]
     assert np.median(hj[-1]) > np.median(hj[0])
     assert r.history["valid"][0].mean() < valid.mean()
+
+
+def test_penetration_tolerance_belongs_to_the_hand():
+    import dataclasses
+
+    hand = hands.three_finger()
+    tol = HP.penetration_tolerance(hand, 0.05)
+    # A tenth of the smallest link radius (the distal capsules, 8 mm),
+    # whatever the object's size.
+    assert tol == pytest.approx(0.1 * 0.008)
+    assert HP.penetration_tolerance(hand, 2.0) == tol
+    assert HP.penetration_tolerance(hand, 0.05, 0.02) == pytest.approx(0.001)
+    for bad in (-0.01, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="penetration_tol"):
+            HP.penetration_tolerance(hand, 0.05, bad)
+    flat = dataclasses.replace(hand, sphere_radius=np.zeros_like(hand.sphere_radius),
+                               tip_radius=np.zeros_like(hand.tip_radius))
+    with pytest.raises(ValueError, match="pass penetration_tol"):
+        HP.penetration_tolerance(flat, 0.05)
+    assert HP.penetration_tolerance(flat, 0.05, 0.01) == pytest.approx(5e-4)
 
 
 def test_hand_objective_gradient_matches_finite_differences(hand_planned):
@@ -403,7 +441,7 @@ def test_hand_objective_gradient_matches_finite_differences(hand_planned):
     w = HP.HandWeights(contact=jnp.asarray(1.0, dt), penetration=jnp.asarray(1.0, dt),
                        limits=jnp.asarray(1.0, dt),
                        contact_tol=jnp.asarray(HP.CONTACT_TOL_REL * pm.size, dt),
-                       penetration_tol=jnp.asarray(HP.PENETRATION_TOL_REL * pm.size, dt))
+                       penetration_tol=jnp.asarray(HP.penetration_tolerance(hand, pm.size), dt))
     span = hand.joint_upper - hand.joint_lower
     u = (np.asarray(r.joints[0]) - hand.joint_lower) / span
     base = HP.HandParams(pos=(r.wrist_pos[:1] - pm.surface.center) / pm.size,

@@ -200,6 +200,23 @@ def test_sdf_grid_sign_and_magnitude(sphere):
     assert g[0] > 0.9 and np.linalg.norm(g) < 1.1
 
 
+def test_signed_distance_is_exact_where_the_grid_is_not(box):
+    # The box's SDF has a ridge inside along every edge; the grid's trilinear
+    # interpolation misses depth there, the exact distance does not.
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-1.2, 1.2, size=(200, 3)) * np.array([0.03, 0.02, 0.04])
+    sd = np.asarray(jax.vmap(lambda y: S.signed_distance(box.surface, y))(jnp.asarray(x)))
+    # The box's signed distance in closed form (trimesh's own is off by up
+    # to 2e-7 m here).
+    q = np.abs(x) - np.array([0.03, 0.02, 0.04])
+    exact = np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+    np.testing.assert_allclose(sd, exact, atol=1e-12)
+    grid = S.build_sdf_grid(box, resolution=12)
+    edge = jnp.asarray([0.027, 0.017, 0.0])              # 3 mm inside two faces
+    assert float(S.signed_distance(box.surface, edge)) == pytest.approx(-0.003, abs=1e-12)
+    assert float(S.sdf(grid, edge)) > -0.003 + 1e-4
+
+
 def test_device_sampling_is_on_allowed_faces(box):
     mesh = trimesh.creation.box(extents=(0.06, 0.04, 0.08))
     top = mesh.face_normals[:, 2] > 0.99

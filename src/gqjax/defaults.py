@@ -309,13 +309,22 @@ DEDUP_RADIUS_SLACK_REL = 1e-12
 
 
 # --- Hand planner (gqjax.plan.hand_planner) ----------------------------------
-# A fingertip touches when |d - r| <= CONTACT_TOL_REL * size, and a collision
-# sphere may sink PENETRATION_TOL_REL * size into the object before the seed
-# is flagged (not valid): the SDF grid interpolates linearly between nodes, so
-# values near the surface carry an error of a fraction of a cell.  The
+# A fingertip touches when |d - r| <= CONTACT_TOL_REL * size.  A collision
+# sphere may sink PENETRATION_TOL_RADIUS_REL of the hand's smallest collision
+# radius into the object before the grasp is flagged (not valid): 0.8 mm for
+# the built-in hand.  It belongs to the hand, not the object, because a
+# penetration is a physical length of the hand's links (a fixed hand on a
+# large object must not be allowed to sink deeper); a tenth of a link's
+# radius is below the sphere chain's own dip between spheres (up to 13 %,
+# gqjax.hands.loader.SPHERE_SPACING_REL).  The
+# returned grasps are checked with the exact distance (the grid, which the
+# ascent follows, misses depth near edges by a fraction of a cell); the
 # planner's penetration penalty itself starts at zero depth.
 CONTACT_TOL_REL = 0.02
-PENETRATION_TOL_REL = 0.02
+PENETRATION_TOL_RADIUS_REL = 0.1
+# The exact final depth check runs this many seeds at a time: each sphere
+# against every face is (K, F) triangle candidates per seed.
+EXACT_DEPTH_BATCH = 16
 # Joint-limit (and tendon-limit) violations below this fraction of the range
 # count as inside: the final evaluation clips the joints to their limits, so
 # only rounding is left to tolerate there; tendon limits are not clipped and

@@ -599,14 +599,21 @@ def sdf(grid: SDFGrid, x):
     return acc + jnp.where(jnp.any(u != uc), outside, 0.0)
 
 
+def signed_distance(surface: Surface, x):
+    """Exact signed distance from ``x`` (3,) to the surface (negative inside).
+
+    The distance to the nearest face, signed by the generalised winding
+    number (inside above ``defaults.INSIDE_WINDING``), so open meshes get a
+    sign too.  Costs O(faces); :func:`sdf` interpolates a grid of it.
+    """
+    d = unsigned_distance(surface, x)
+    inside = winding_number(surface, x) > defaults.INSIDE_WINDING
+    return jnp.where(inside, -d, d)
+
+
 @jax.jit
 def _sdf_chunk(surface: Surface, x):
-    def one(y):
-        d = unsigned_distance(surface, y)
-        inside = winding_number(surface, y) > defaults.INSIDE_WINDING
-        return jnp.where(inside, -d, d)
-
-    return jax.vmap(one)(x)
+    return jax.vmap(lambda y: signed_distance(surface, y))(x)
 
 
 def build_sdf_grid(prepared: PreparedMesh, resolution: int = SDF_RESOLUTION,

@@ -19,9 +19,11 @@ collision spheres, and ``u_j`` the joints normalised to their range.  The
 penalties are exact (linear): above finite weights their minimisers touch,
 do not penetrate and respect the limits, where squared penalties would leave
 a residual.  The penetration penalty starts at zero depth; its tolerance
-(``PENETRATION_TOL_REL``, for the SDF grid's interpolation error) only
-decides validity (a penalty starting at the tolerance let the ascent sink
-links that deep for free).  Q, the engine's signed Ferrari-Canny quality at
+(:func:`penetration_tolerance`, by default a tenth of the hand's smallest
+collision sphere) only decides validity (a penalty starting at the tolerance
+let the ascent sink links that deep for free).  The ascent reads depths off
+the grid; the returned grasps' depths and validity come from the exact
+signed distance (:func:`exact_validity`).  Q, the engine's signed Ferrari-Canny quality at
 the projected contacts, is the potential quality of the grasp the
 fingertips are reaching for; it equals the grasp's quality once they touch.
 
@@ -69,7 +71,7 @@ LEARNING_RATE = 0.02
 # The touch, penetration and joint-limit tolerances live in gqjax.defaults;
 # aliases for callers that read them from here (tests, benchmarks).
 CONTACT_TOL_REL = defaults.CONTACT_TOL_REL
-PENETRATION_TOL_REL = defaults.PENETRATION_TOL_REL
+PENETRATION_TOL_RADIUS_REL = defaults.PENETRATION_TOL_RADIUS_REL
 # Seeds start with the grasp centre this far (fraction of the distance from
 # the sampled surface point to the object centre) inside the object.
 INIT_DEPTH_RANGE = (0.2, 0.8)
@@ -90,9 +92,10 @@ class HandPlanResult(NamedTuple):
       tips: (S, m, 3) fingertip sites.
       quality: :class:`gqjax.Quality` of the contacts (engine values).
       contact_gap: (S, m) ``|s_i - p_i| - r_i`` (0 when touching).
-      penetration: (S,) deepest collision-sphere penetration (beyond the
-        tolerance) in metres.
-      valid: (S,) touching, not penetrating, inside joint limits.
+      penetration: (S,) deepest collision-sphere penetration beyond the
+        tolerance, in metres (exact distance).
+      valid: (S,) touching, not penetrating beyond the tolerance (exact
+        distance), inside joint limits.
       objective: (S,) J.
       faces: (S, m) contact faces (input mesh indices).
       initial_quality: (S,) value at the initial configuration.
@@ -102,7 +105,8 @@ class HandPlanResult(NamedTuple):
       order: (S,) original seed of each row.
       wall_time: seconds for the call (compilation included).
       penetration_depth: (S,) deepest collision-sphere penetration in
-        metres, tolerance not subtracted (``max(r_k - phi(c_k), 0)``, SDF grid).
+        metres, tolerance not subtracted (``max(r_k - d(c_k), 0)`` with the
+        exact signed distance ``d``, not the grid).
       limit_violation: (S,) largest joint-limit violation (fraction of the
         joint's range) plus the summed tendon-limit violations (fraction of
         their ranges) at the returned configuration (joints are clipped to
@@ -173,14 +177,14 @@ def _hand_one(surface, grid, ha, mx, d0, w: HandWeights, pos, quat, u):
     # ``depth`` is already the penetration beyond the tolerance: valid when
     # none is left (a sphere sunk at most ``penetration_tol``; comparing
     # ``depth`` with the tolerance again let spheres sink twice as deep).
-    valid = ((jnp.max(jnp.abs(gap)) <= w.contact_tol)
-             & (jnp.max(depth, initial=0.0) <= 0.0)
-             & (jnp.max(lim, initial=0.0) <= defaults.LIMIT_TOL_REL)
-             & (tend_sum <= defaults.LIMIT_TOL_REL))
+    fit = ((jnp.max(jnp.abs(gap)) <= w.contact_tol)
+           & (jnp.max(lim, initial=0.0) <= defaults.LIMIT_TOL_REL)
+           & (tend_sum <= defaults.LIMIT_TOL_REL))
+    valid = fit & (jnp.max(depth, initial=0.0) <= 0.0)
     aux = dict(point=pr.point, normal=pr.normal, face=pr.face, gap=gap,
                depth=jnp.max(depth, initial=0.0), tips=pose.tips, qpos=pose.qpos, wrist=wrist,
                raw_depth=jnp.max(raw, initial=0.0),
-               limit=jnp.max(lim, initial=0.0) + tend_sum)
+               limit=jnp.max(lim, initial=0.0) + tend_sum, fit=fit, spheres=pose.spheres)
     return penalty, valid, aux
 
 
@@ -311,6 +315,66 @@ def _keep_best(best, cur):
     return tree_where(better, cur, best)
 
 
+def penetration_tolerance(hand: Hand, size: float, penetration_tol: Optional[float] = None
+                          ) -> float:
+    """How deep a collision sphere may sink before a grasp is not valid (metres).
+
+    Args:
+      hand: the hand; its smallest positive collision-sphere (or fingertip)
+        radius sets the default.
+      size: the object's size (metres), for a relative ``penetration_tol``.
+      penetration_tol: ``None`` for the default,
+        ``defaults.PENETRATION_TOL_RADIUS_REL`` of that radius (0.8 mm for
+        ``three_finger()``); a float is a fraction of the object size.
+    Raises:
+      ValueError: a negative or non-finite ``penetration_tol``, or a hand
+        without a positive radius and no ``penetration_tol``.
+    """
+    if penetration_tol is None:
+        # Mesh geoms become radius-0 vertex spheres: they set no length scale.
+        radii = np.concatenate([np.ravel(hand.sphere_radius), np.ravel(hand.tip_radius)])
+        radii = radii[np.isfinite(radii) & (radii > 0)]
+        if not radii.size:
+            raise ValueError(f"hand {hand.name!r} has no sphere of positive radius to scale "
+                             "the penetration tolerance; pass penetration_tol")
+        return defaults.PENETRATION_TOL_RADIUS_REL * float(np.min(radii))
+    v = float(penetration_tol)
+    if not (np.isfinite(v) and v >= 0):
+        raise ValueError(f"penetration_tol must be finite and >= 0, got {penetration_tol}")
+    return v * float(size)
+
+
+@jax.jit
+def _exact_depth(surface, spheres, radius):
+    """(S,) deepest penetration of spheres (S, K, 3) of radii (K,), exact distance."""
+    def one(centres):
+        sd = jax.vmap(lambda x: surface_lib.signed_distance(surface, x))(centres)
+        return jnp.max(jax.nn.relu(radius - sd), initial=0.0)
+
+    return jax.lax.map(one, spheres, batch_size=defaults.EXACT_DEPTH_BATCH)
+
+
+def exact_validity(surface, aux, radius, tol: float):
+    """The final validity test, penetration by the exact distance (host).
+
+    The ascent sees the SDF grid, whose trilinear interpolation misses depth
+    near edges and creases by up to a fraction of a cell; the verdict on a
+    returned grasp uses the exact signed distance (nearest face, winding
+    number) of every collision sphere instead.
+
+    Args:
+      surface: the object's :class:`gqjax.geometry.surface.Surface`.
+      aux: the batch's geometry from ``_hand_one`` (``spheres`` (S, K, 3) and
+        ``fit`` (S,): touching and inside the limits).
+      radius: (K,) collision-sphere radii.
+      tol: the penetration tolerance in metres (:func:`penetration_tolerance`).
+    Returns:
+      ``(valid (S,) bool, depth (S,))`` numpy arrays, depth in metres.
+    """
+    depth = np.asarray(_exact_depth(surface, aux["spheres"], radius), np.float64)
+    return np.asarray(aux["fit"], bool) & (depth <= tol), depth
+
+
 # ---------------------------------------------------------------------------
 # Public API
 # ---------------------------------------------------------------------------
@@ -321,7 +385,7 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
               optimizer: Optional[optax.GradientTransformation] = None,
               contact_weight: float = 1.0, penetration_weight: float = 1.0,
               limit_weight: float = 1.0, contact_tol: float = defaults.CONTACT_TOL_REL,
-              penetration_tol: float = defaults.PENETRATION_TOL_REL,
+              penetration_tol: Optional[float] = None,
               sdf_resolution: int = surface_lib.SDF_RESOLUTION, sdf_grid=None,
               restarts: int = RESTARTS, init=None,
               config: Optional[Config] = None, time_budget: Optional[float] = None,
@@ -341,7 +405,10 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
       schedule: as :func:`gqjax.plan.plan_contacts`.
       optimizer: optional optax optimizer replacing Adam + schedule.
       contact_weight, penetration_weight, limit_weight: penalty weights.
-      contact_tol, penetration_tol: tolerances as fractions of the size.
+      contact_tol: touch tolerance, a fraction of the object size.
+      penetration_tol: ``None`` (default) for the hand's tolerance, or a
+        fraction of the object size (see :func:`penetration_tolerance`).
+        Valid grasps are checked with the exact distance at the end.
       sdf_resolution: nodes per axis of the SDF grid.
       sdf_grid: a prebuilt :class:`gqjax.geometry.surface.SDFGrid` (reuse across calls).
       restarts: how many times (evenly spaced) seeds whose (potential)
@@ -374,11 +441,12 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
     ha = hand_arrays(hand, dt)
     mx = hand.mjx_model
     d0 = mjx.make_data(mx)
+    pen_tol = penetration_tolerance(hand, size, penetration_tol)
     w = HandWeights(contact=jnp.asarray(contact_weight, dt),
                     penetration=jnp.asarray(penetration_weight, dt),
                     limits=jnp.asarray(limit_weight, dt),
                     contact_tol=jnp.asarray(contact_tol * size, dt),
-                    penetration_tol=jnp.asarray(penetration_tol * size, dt))
+                    penetration_tol=jnp.asarray(pen_tol, dt))
 
     if init is None:
         pos0, quat0, u0 = initial_configurations(prepared, hand, S, seed_from_key(key))
@@ -432,8 +500,9 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
     bp = best[2]
     u = np.asarray(bp.u)
     bp = bp._replace(u=jax.device_put(np.where(np.asarray(ha.limited), np.clip(u, 0.0, 1.0), u)))
-    _, _, (J, q, valid, aux, _) = _hand_step(bp, opt_state, surf, grid, ha, mx, d0, model, w,
-                                          optimizer=opt, config=config)
+    _, _, (J, q, _, aux, _) = _hand_step(bp, opt_state, surf, grid, ha, mx, d0, model, w,
+                                      optimizer=opt, config=config)
+    valid, depth = exact_validity(surf, aux, ha.sphere_radius, pen_tol)
     order = sort_order(q.value, valid)
 
     def take(a):
@@ -457,7 +526,7 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
         qpos=take(aux["qpos"]), joints=take(joints), wrist_pos=take(aux["wrist"]),
         wrist_quat=take(bp.quat), points=take(aux["point"]), normals=take(aux["normal"]),
         tips=take(aux["tips"]), quality=jax.tree_util.tree_map(take, q),
-        contact_gap=take(aux["gap"]), penetration=take(aux["depth"]), valid=take(valid),
-        objective=take(J), faces=take(faces), initial_quality=take(init_q), history=hist,
-        order=order, wall_time=time.perf_counter() - t0,
-        penetration_depth=take(aux["raw_depth"]), limit_violation=take(aux["limit"]))
+        contact_gap=take(aux["gap"]), penetration=take(np.maximum(depth - pen_tol, 0.0)),
+        valid=take(valid), objective=take(J), faces=take(faces), initial_quality=take(init_q),
+        history=hist, order=order, wall_time=time.perf_counter() - t0,
+        penetration_depth=take(depth), limit_violation=take(aux["limit"]))

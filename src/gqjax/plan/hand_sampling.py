@@ -20,7 +20,8 @@ that reach force closure"), built the way GraspIt! builds a random grasp:
 
 The result is scored by the same engine and the same validity test as the
 planner (:func:`gqjax.plan.hand_planner._hand_one`: fingertips touching
-within ``CONTACT_TOL_REL``, no sphere deeper than ``PENETRATION_TOL_REL``,
+within ``CONTACT_TOL_REL``, no sphere deeper than the hand's penetration
+tolerance by the exact distance (:func:`gqjax.plan.hand_planner.exact_validity`),
 joints inside their limits) and ``ferrari_canny`` at the fingertip
 projections.  No gradient is taken.
 
@@ -56,7 +57,8 @@ from gqjax.hands.kinematics import HandArrays, quat_to_mat
 from gqjax.metrics.gws import ferrari_canny
 from gqjax.plan.contact_planner import resolve_model, seed_from_key
 from gqjax.plan.hand_planner import (HandWeights, _hand_one, _joints, _to_device,
-                                     initial_configurations)
+                                     exact_validity, initial_configurations,
+                                     penetration_tolerance)
 from gqjax.wrench.model import GraspModel
 
 
@@ -94,7 +96,8 @@ class ClosedHandGrasps(NamedTuple):
       quality: :class:`gqjax.Quality` at the contacts (engine values).
       contact_gap: (S, m) ``|s_i - p_i| - r_i`` (0 when touching).
       penetration_depth: (S,) deepest collision-sphere penetration in metres
-        (``max(r_k - phi(c_k), 0)``, SDF grid, tolerance not subtracted).
+        (``max(r_k - d(c_k), 0)``, exact signed distance, tolerance not
+        subtracted).
       limit_violation: (S,) as :class:`gqjax.plan.HandPlanResult`'s.
       valid: (S,) the planner's test: touching, not penetrating, in limits.
       force_closure: (S,) ``valid`` and certified force closure.
@@ -322,7 +325,7 @@ def _close_batch(pos, quat, u_open, surface, grid, ha, mx, d0, spec, w, model, *
 def sample_closed_hands(mesh, hand: Hand, model: GraspModel, *, num_samples: int = 256,
                         key=None, closing=None, init=None,
                         contact_tol: float = defaults.CONTACT_TOL_REL,
-                        penetration_tol: float = defaults.PENETRATION_TOL_REL,
+                        penetration_tol: Optional[float] = None,
                         coarse_steps: int = defaults.CLOSE_COARSE_STEPS,
                         bisect_steps: int = defaults.CLOSE_BISECT_STEPS,
                         retreat_max: float = defaults.CLOSE_RETREAT_MAX_REL,
@@ -339,8 +342,8 @@ def sample_closed_hands(mesh, hand: Hand, model: GraspModel, *, num_samples: int
       closing: optional (J,) closing directions (see :func:`closing_spec`).
       init: optional ``(wrist_pos (S, 3), wrist_quat (S, 4), joints (S, J))``
         open configurations instead of the planner's initial distribution.
-      contact_tol, penetration_tol: the planner's validity tolerances
-        (fractions of the object size).
+      contact_tol, penetration_tol: the planner's validity tolerances (as
+        for ``plan_hand``).
       coarse_steps: scan length before each bisection (>= 2).
       bisect_steps: bisection steps (>= 0).
       retreat_max: longest retreat, in object sizes (> 0).
@@ -363,14 +366,14 @@ def sample_closed_hands(mesh, hand: Hand, model: GraspModel, *, num_samples: int
         raise ValueError("coarse_steps must be >= 2 and bisect_steps >= 0")
     if not (np.isfinite(retreat_max) and retreat_max > 0):
         raise ValueError(f"retreat_max must be positive and finite, got {retreat_max}")
-    for name, v in (("contact_tol", contact_tol), ("penetration_tol", penetration_tol)):
-        if not (np.isfinite(v) and v >= 0):
-            raise ValueError(f"{name} must be finite and >= 0, got {v}")
+    if not (np.isfinite(contact_tol) and contact_tol >= 0):
+        raise ValueError(f"contact_tol must be finite and >= 0, got {contact_tol}")
     S = int(num_samples)
     prepared = surface_lib.as_prepared(mesh, dtype=dtype)
     model = resolve_model(model, prepared)
     dt = prepared.dtype
     size = prepared.size
+    pen_tol = penetration_tolerance(hand, size, penetration_tol)
     spec = closing_spec(hand, closing, dt)
     grid = sdf_grid if sdf_grid is not None else prepared.sdf_grid(resolution=sdf_resolution)
     if init is None:
@@ -393,20 +396,20 @@ def sample_closed_hands(mesh, hand: Hand, model: GraspModel, *, num_samples: int
     w = HandWeights(contact=jnp.asarray(1.0, dt), penetration=jnp.asarray(1.0, dt),
                     limits=jnp.asarray(1.0, dt),
                     contact_tol=jnp.asarray(contact_tol * size, dt),
-                    penetration_tol=jnp.asarray(penetration_tol * size, dt))
-    valid, q, aux = _close_batch(
+                    penetration_tol=jnp.asarray(pen_tol, dt))
+    _, q, aux = _close_batch(
         _to_device((pos0 - prepared.center) / size, dt), _to_device(quat0, dt), _to_device(u0, dt),
         prepared.surface, grid, ha, hand.mjx_model, mjx.make_data(hand.mjx_model), spec, w, model,
         config=config, coarse_steps=int(coarse_steps), bisect_steps=int(bisect_steps),
         retreat_max_rel=float(retreat_max))
     lower, upper = np.asarray(ha.lower), np.asarray(ha.upper)
     joints = lower + (upper - lower) * np.asarray(aux["u"])
-    valid = np.asarray(valid, bool)
+    valid, depth = exact_validity(prepared.surface, aux, ha.sphere_radius, pen_tol)
     return ClosedHandGrasps(
         qpos=aux["qpos"], joints=jnp.asarray(joints, dt), wrist_pos=aux["wrist"],
         wrist_quat=jnp.asarray(quat0, dt), points=aux["point"], normals=aux["normal"],
         tips=aux["tips"], quality=q, contact_gap=aux["gap"],
-        penetration_depth=aux["raw_depth"], limit_violation=aux["limit"],
+        penetration_depth=jnp.asarray(depth, dt), limit_violation=aux["limit"],
         valid=jnp.asarray(valid), force_closure=jnp.asarray(valid & np.asarray(q.force_closure)),
         closure=aux["closure"], stopped=aux["stopped"], retreat=aux["retreat"],
         wall_time=time.perf_counter() - t0)
