@@ -40,7 +40,7 @@ closed hands" is GraspIt!'s random baseline
 the open hand backed out of contact along its approach axis, every finger
 closed until first contact), kept when valid (the planner's test) and in
 force closure; per mesh its best and median FC Q, FC/s and distinct FC/s.
-The hand rows also report the planned seeds' penetration (mm, SDF grid,
+The hand rows also report the planned seeds' penetration (mm, exact distance,
 all and valid seeds) and why invalid seeds fail (touch / penetration /
 limits).
 
@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import inspect
 import os
 import sys
 import time
@@ -124,9 +125,18 @@ def prepared_objects(names):
                        for n in names}
 
 
+# bench_validate.py's box (10 x 6 x 6 cm), so both benchmarks' hand rows are
+# about one object; "box" is the library's built-in 6 x 4 x 8 cm one.
+VALIDATE_BOX = "box_10x6x6"
+
+
 def load_object(name):
     if name == "blob":
         return blob_mesh()
+    if name == VALIDATE_BOX:
+        import trimesh
+
+        return trimesh.creation.box(extents=(0.1, 0.06, 0.06))
     if name in surface_lib.BUILTIN_OBJECTS:
         return surface_lib.builtin_object(name)
     return str(SHARED / "meshes" / f"{name}.stl")
@@ -844,7 +854,7 @@ def _h_random_hand_search(prepared, hand, model, S, budget_s, seed, run, grid, d
     ha = hands.hand_arrays(hand, dt)
     mx = hand.mjx_model
     d0 = mjx.make_data(mx)
-    w = _h_hand_weights(prepared, dt)
+    w = _h_hand_weights(prepared, hand, dt)
 
     def draw(i):
         pos, quat, u = HP.initial_configurations(prepared, hand, S, seed + i)
@@ -905,12 +915,14 @@ def _h_invalid_reasons(res, size):
             "max_gap_mm_median": float(np.median(gap) * 1000)}
 
 
-def _h_hand_weights(prepared, dt):
+def _h_hand_weights(prepared, hand, dt):
+    # The planner's tolerances; these unclosed poses are judged on the SDF
+    # grid (the planner's in-loop test), which only errs towards valid.
     size = prepared.size
     return HP.HandWeights(contact=jnp.asarray(1.0, dt), penetration=jnp.asarray(1.0, dt),
                           limits=jnp.asarray(1.0, dt),
                           contact_tol=jnp.asarray(HP.CONTACT_TOL_REL * size, dt),
-                          penetration_tol=jnp.asarray(HP.PENETRATION_TOL_REL * size, dt))
+                          penetration_tol=jnp.asarray(HP.penetration_tolerance(hand, size), dt))
 
 
 def _h_summarize_plan(res, size, valid=None):
@@ -957,7 +969,8 @@ def hand_main(argv=None):
     ap.add_argument("--seeds", type=int, default=None, help="contact-planner seeds")
     ap.add_argument("--steps", type=int, default=None, help="contact-planner steps")
     ap.add_argument("--hand-seeds", type=int, default=None)
-    ap.add_argument("--hand-steps", type=int, default=None)
+    ap.add_argument("--hand-steps", type=int, default=None,
+                    help="hand-planner steps (default: plan_hand's)")
     ap.add_argument("--random-batch", type=int, default=None)
     ap.add_argument("--no-contacts", action="store_true", help="hand planner only")
     ap.add_argument("--no-hand", action="store_true")
@@ -975,7 +988,10 @@ def hand_main(argv=None):
     seeds = args.seeds or (16 if quick else 4096)
     steps = args.steps if args.steps is not None else (20 if quick else 60)
     h_seeds = args.hand_seeds or (16 if quick else 4096)
-    h_steps = args.hand_steps if args.hand_steps is not None else (30 if quick else 60)
+    # The library's default steps: after 30-60 steps the fingertips of many
+    # seeds have not settled on the surface yet.
+    h_steps = (args.hand_steps if args.hand_steps is not None
+               else inspect.signature(HP.plan_hand).parameters["steps"].default)
     batch = args.random_batch or max(seeds, h_seeds)
     sdf_res = args.sdf_resolution or (24 if quick else 40)
     budget = args.budget or (110.0 if quick else 140.0)

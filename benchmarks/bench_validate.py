@@ -59,6 +59,7 @@ Usage:
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import shutil
 import sys
@@ -331,6 +332,7 @@ def summarize(per_grasp):
     on = np.ones(len(s), bool) if tested is None else np.asarray(tested, bool)
     top = per_grasp.get("top_decile")
     rep = dict(grasps=int(len(s)), success_rate=float(np.mean(s)),
+               success_rate_tested=float(np.mean(s[on])) if on.any() else None,
                squeeze_failures=float(np.mean(per_grasp["squeeze_failed"])),
                balanced=float(np.mean(per_grasp["balanced"])),
                metrics=compare({k: None if v is None else v[on] for k, v in vals.items()},
@@ -441,7 +443,7 @@ def main():
     ap.add_argument("--plan-steps", type=int, default=None, help="(50; quick 20)")
     ap.add_argument("--hand-seeds", type=int, default=None, help="hand planner seeds "
                     "(128; quick 16)")
-    ap.add_argument("--hand-steps", type=int, default=None, help="(50; quick 20)")
+    ap.add_argument("--hand-steps", type=int, default=None, help="(plan_hand's default)")
     ap.add_argument("--hand-max", type=int, default=None,
                     help="simulate at most this many of the hand planner's valid seeds, best "
                          "first (default all)")
@@ -492,7 +494,14 @@ def main():
     plan_seeds = args.plan_seeds or (32 if q else 512)
     plan_steps = args.plan_steps or (20 if q else 50)
     hand_seeds = args.hand_seeds or (16 if q else 128)
-    hand_steps = args.hand_steps or (20 if q else 50)
+    # plan_hand's default: after 20-50 steps many seeds' fingertips have not
+    # settled on the surface yet.
+    if args.hand_steps:
+        hand_steps = args.hand_steps
+    else:
+        from gqjax.plan import plan_hand
+
+        hand_steps = inspect.signature(plan_hand).parameters["steps"].default
     random_hand_n = args.random_hand_grasps or (16 if q else TOP_HAND)
     tp = args.throughput if args.throughput is not None else (0 if q else 8192)
     repeats = args.repeats or (1 if q else 3)
