@@ -1028,11 +1028,14 @@ def hand_main(argv=None):
     if do_h:
         for n in names:
             grids[n] = prepared[n].sdf_grid(resolution=sdf_res)
-        plan_hand(prepared[n0], hand, models[n0], num_seeds=h_seeds, steps=1, key=0,
-                  sdf_grid=grids[n0])
-        _h_random_hand_search(prepared[n0], hand, models[n0], batch, 0.0, 0, run_rhand,
-                           grids[n0], dt)
-        _h_closed_hand_search(prepared[n0], hand, models[n0], batch, 0.0, 0, grids[n0])
+        # Every object once, not only the first: a program that any object
+        # still compiled inside a timed run would be charged to that run.
+        for n in names:
+            plan_hand(prepared[n], hand, models[n], num_seeds=h_seeds, steps=1, key=0,
+                      sdf_grid=grids[n])
+            _h_random_hand_search(prepared[n], hand, models[n], batch, 0.0, 0, run_rhand,
+                                  grids[n], dt)
+            _h_closed_hand_search(prepared[n], hand, models[n], batch, 0.0, 0, grids[n])
     compile_s = time.perf_counter() - t_c
     dev = environment()
     print(f"compiled in {compile_s:.1f} s on {dev['device']}", flush=True)
