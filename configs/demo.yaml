@@ -3,7 +3,7 @@ plan:
   hand: three_finger
   object: cylinder
   num_seeds: 32
-  steps: 40
+  steps: 200
   seed: 0
 model:
   friction: 0.5

@@ -154,6 +154,13 @@ def test_demo_end_to_end(tmp_path, capsys):
     assert summary["mesh"] == "builtin:cylinder" and "object" not in summary["planner"]
     assert sum(summary["outcomes"].values()) == 8            # exclusive, unlike the flags
     assert "all 8 seeds:" in text and "converged, force closure" in text
+    # Hand plans say which configurations are valid and how deep they sink.
+    assert "penetration mm" in text and "no collision sphere deeper than 0.80 mm" in text
+    hs = summary["hand"]
+    assert hs["penetration_tol_mm"] == pytest.approx(0.8)
+    assert len(hs["penetration_mm"]) == 8 and 0 <= hs["valid_force_closure"] <= hs["valid"] <= 8
+    if hs["valid"]:
+        assert hs["max_penetration_mm_valid"] <= 0.8 * (1 + 1e-5)
     assert not [p for p in out.parent.iterdir() if "partial" in p.name]
     for name in ("quality_histogram.png", "convergence.png", "grasp_0.png", "grasp_1.png"):
         assert (out / name).stat().st_size > 5000, name

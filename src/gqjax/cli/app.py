@@ -759,6 +759,16 @@ def _write_plan_report(res, model, pc, mesh, mesh_name, out: Path, top: int) -> 
                    "outcome_meanings": dict(OUTCOMES),
                    "status_flags": status_counts(q.status),
                    "model": meta["model"], "planner": meta["planner"]}
+        hand = _hand_validity(res)
+        if hand is not None:
+            ok = hand["valid"]
+            summary["hand"] = {
+                "valid": int(ok.sum()),
+                "valid_force_closure": int((ok & np.asarray(q.force_closure, bool)).sum()),
+                "penetration_tol_mm": hand["tol_mm"],
+                "max_penetration_mm_valid": float(hand["depth_mm"][ok].max()) if ok.any()
+                else None,
+                "penetration_mm": hand["depth_mm"].tolist()}
         (tmp / "summary.json").write_text(dumps_strict(summary, indent=2, default=str))
         names.append("summary.json")
     return [out / n for n in names]
@@ -771,10 +781,14 @@ def _print_plan(res, mesh_name, top: int):
 
     q = jax.tree_util.tree_map(np.asarray, res.quality)
     value = np.asarray(q.value, float)
+    hand = _hand_validity(res)
     rows = []
     for i in range(min(top, len(value))):
-        rows.append((i, float(value[i]), float(q.upper[i]), bool(q.force_closure[i]),
-                     int(q.iterations[i]), status_names(int(q.status[i]))))
+        row = (i, float(value[i]), float(q.upper[i]), bool(q.force_closure[i]),
+               int(q.iterations[i]), status_names(int(q.status[i])))
+        if hand is not None:
+            row += (bool(hand["valid"][i]), f"{hand['depth_mm'][i]:.2f}")
+        rows.append(row)
     info = getattr(res, "info", None) or {}
     if info.get("method") == "bundle":
         what = (f"{len(value)} distinct grasps of {info['runs']} ascents, "
@@ -783,9 +797,25 @@ def _print_plan(res, mesh_name, top: int):
     else:
         what, every = f"{len(value)} seeds", f"all {len(value)} seeds"
     print(f"best grasps on {mesh_name} ({what}, {res.wall_time:.1f} s incl. compilation):")
-    print_table(rows, ["rank", "Q (certified)", "upper", "force closure", "iters", "status"])
+    head = ["rank", "Q (certified)", "upper", "force closure", "iters", "status"]
+    print_table(rows, head + (["valid hand", "penetration mm"] if hand is not None else []))
     print(f"{every}:")
     print_outcomes(q.status)
+    if hand is not None:
+        print(f"valid hand configurations (fingertips touching, no collision sphere deeper "
+              f"than {hand['tol_mm']:.2f} mm, joints in limits): {int(hand['valid'].sum())} "
+              f"of {len(value)}")
+
+
+def _hand_validity(res):
+    """Per-grasp validity of a hand plan (None for contact plans): ``valid``,
+    ``depth_mm`` (deepest collision-sphere penetration) and ``tol_mm``."""
+    depth = getattr(res, "penetration_depth", None)
+    if depth is None or getattr(res, "valid", None) is None:
+        return None
+    tol = getattr(res, "penetration_tol", None)
+    return {"valid": np.asarray(res.valid, bool), "depth_mm": 1e3 * np.asarray(depth, float),
+            "tol_mm": float("nan") if tol is None else 1e3 * float(tol)}
 
 
 def _plan_and_report(args, config_name: str, *, demo: bool) -> int:

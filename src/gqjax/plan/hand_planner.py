@@ -111,6 +111,8 @@ class HandPlanResult(NamedTuple):
         joint's range) plus the summed tendon-limit violations (fraction of
         their ranges) at the returned configuration (joints are clipped to
         their limits first, so only couplings can leave a violation).
+      penetration_tol: the penetration tolerance ``valid`` used, in metres
+        (:func:`penetration_tolerance`).
     """
 
     qpos: jax.Array
@@ -132,6 +134,7 @@ class HandPlanResult(NamedTuple):
     wall_time: float
     penetration_depth: Optional[jax.Array] = None
     limit_violation: Optional[jax.Array] = None
+    penetration_tol: Optional[float] = None
 
 
 class HandParams(NamedTuple):
@@ -529,4 +532,5 @@ def plan_hand(mesh, hand: Hand, model: GraspModel, *, num_seeds: int = 256, step
         contact_gap=take(aux["gap"]), penetration=take(np.maximum(depth - pen_tol, 0.0)),
         valid=take(valid), objective=take(J), faces=take(faces), initial_quality=take(init_q),
         history=hist, order=order, wall_time=time.perf_counter() - t0,
-        penetration_depth=take(depth), limit_violation=take(aux["limit"]))
+        penetration_depth=take(depth), limit_violation=take(aux["limit"]),
+        penetration_tol=pen_tol)
