@@ -1124,7 +1124,7 @@ def hand_main(argv=None):
 
     tag = "_quick" if quick else ""
     png = RESULTS / (f"{args.name}_convergence.png" if args.name
-                     else f"planner_convergence{tag}.png")
+                     else f"planner_hand{tag}_convergence.png")
     _h_plot(traces, png, m)
     if os.environ.get("OUT"):
         Path(os.environ["OUT"]).mkdir(parents=True, exist_ok=True)
