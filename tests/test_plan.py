@@ -42,18 +42,26 @@ def _brute_distance(mesh, points):
 
 
 def _brute_penetration(mesh, hand, r):
-    """(S,) deepest collision-sphere penetration of a hand result, by
-    trimesh's signed distance (positive inside) at the returned poses."""
-    from mujoco import mjx
+    """(S,) deepest collision-sphere penetration of a hand result: the spheres
+    placed by MuJoCo's own (CPU) kinematics at the returned qpos and wrist
+    pose, depth by trimesh's signed distance (positive inside)."""
+    import mujoco
 
-    dt = r.wrist_pos.dtype
-    ha = hands.hand_arrays(hand, dt)
-    d0 = mjx.make_data(hand.mjx_model)
-    pose = jax.vmap(lambda p, q, j: hands.hand_forward(ha, hand.mjx_model, d0, p, q, j))(
-        r.wrist_pos, r.wrist_quat, r.joints)
-    c = np.asarray(pose.spheres, np.float64)
-    inside = trimesh.proximity.signed_distance(mesh, c.reshape(-1, 3)).reshape(c.shape[:2])
-    return np.max(np.maximum(np.asarray(hand.sphere_radius)[None] + inside, 0.0), axis=1)
+    m = hand.mj_model
+    d = mujoco.MjData(m)
+    depth = []
+    for qpos, wrist, quat in zip(*(np.asarray(a, np.float64)
+                                   for a in (r.qpos, r.wrist_pos, r.wrist_quat))):
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(m, d)
+        xmat = d.xmat[hand.sphere_body].reshape(-1, 3, 3)
+        c = d.xpos[hand.sphere_body] + np.einsum("kij,kj->ki", xmat, hand.sphere_center)
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, quat / np.linalg.norm(quat))
+        c = ((c - hand.root_pos) @ hand.root_mat) @ R.reshape(3, 3).T + wrist
+        inside = trimesh.proximity.signed_distance(mesh, c)
+        depth.append(np.max(np.maximum(np.asarray(hand.sphere_radius) + inside, 0.0)))
+    return np.asarray(depth)
 
 
 @pytest.fixture(scope="module")

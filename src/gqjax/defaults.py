@@ -316,10 +316,10 @@ DEDUP_RADIUS_SLACK_REL = 1e-12
 # penetration is a physical length of the hand's links (a fixed hand on a
 # large object must not be allowed to sink deeper); a tenth of a link's
 # radius is below the sphere chain's own dip between spheres (up to 13 %,
-# gqjax.hands.loader.SPHERE_SPACING_REL).  The
-# returned grasps are checked with the exact distance (the grid, which the
-# ascent follows, misses depth near edges by a fraction of a cell); the
-# planner's penetration penalty itself starts at zero depth.
+# gqjax.hands.loader.SPHERE_SPACING_REL).  The returned grasps are checked
+# with the exact distance (the grid, which the ascent follows, misses depth
+# near edges by a fraction of a cell); the planner's penetration penalty
+# itself starts at zero depth.
 CONTACT_TOL_REL = 0.02
 PENETRATION_TOL_RADIUS_REL = 0.1
 # The exact final depth check runs this many seeds at a time: each sphere

@@ -3,7 +3,8 @@
 * :func:`plan_contacts` -- fingertip contacts moving freely on the surface
   (:mod:`gqjax.plan.contact_planner`);
 * :func:`plan_hand` -- a MuJoCo MJCF hand driven through MJX forward
-  kinematics (:mod:`gqjax.plan.hand_planner`);
+  kinematics (:mod:`gqjax.plan.hand_planner`; :func:`penetration_tolerance`
+  says how deep its links may sink in a valid grasp);
 * :func:`sample_closed_hands` -- the hand planner's random baseline: random
   wrist poses with the fingers closed to first contact (GraspIt!'s
   autoGrasp; :mod:`gqjax.plan.hand_sampling`).
@@ -18,7 +19,7 @@ with optax's Adam.
 
 from gqjax.plan.contact_planner import (DISTINCT_TOL_REL, PlanResult, distinct_grasps,
                                         grasp_distance, plan_contacts)
-from gqjax.plan.hand_planner import HandPlanResult, plan_hand
+from gqjax.plan.hand_planner import HandPlanResult, penetration_tolerance, plan_hand
 from gqjax.plan.hand_sampling import ClosedHandGrasps, sample_closed_hands
 
 __all__ = [
@@ -28,6 +29,7 @@ __all__ = [
     "PlanResult",
     "distinct_grasps",
     "grasp_distance",
+    "penetration_tolerance",
     "plan_contacts",
     "plan_hand",
     "sample_closed_hands",

@@ -23,9 +23,10 @@ a residual.  The penetration penalty starts at zero depth; its tolerance
 collision sphere) only decides validity (a penalty starting at the tolerance
 let the ascent sink links that deep for free).  The ascent reads depths off
 the grid; the returned grasps' depths and validity come from the exact
-signed distance (:func:`exact_validity`).  Q, the engine's signed Ferrari-Canny quality at
-the projected contacts, is the potential quality of the grasp the
-fingertips are reaching for; it equals the grasp's quality once they touch.
+signed distance (:func:`exact_validity`).  Q, the engine's signed
+Ferrari-Canny quality at the projected contacts, is the potential quality of
+the grasp the fingertips are reaching for; it equals the grasp's quality
+once they touch.
 
 Parameters are normalised so one Adam learning rate serves all of them: the
 wrist position in object sizes, the quaternion as is (renormalised every
