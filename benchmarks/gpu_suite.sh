@@ -13,6 +13,7 @@
 #   bash benchmarks/gpu_suite.sh K   # issues 23/24: contact + hand planner at GPU scale, MJX validation
 #   bash benchmarks/gpu_suite.sh k   # stage K cut to about 5 minutes
 #   bash benchmarks/gpu_suite.sh t   # stage k cut to about 4 minutes
+#   bash benchmarks/gpu_suite.sh h   # the hand planner alone (about 2.5 minutes)
 #   bash benchmarks/gpu_suite.sh M   # stage m with a CUDA handler built beforehand and
 #                                    # carried in .gl/cuda/_engine_cuda.so (no nvcc on the device)
 # Wheels for what the device image lacks (mujoco, mjx, trimesh, ...) are
@@ -28,7 +29,7 @@ case "$STAGE" in T|U|E|P|Q|R) NEED_WHEELS=0 ;; *) NEED_WHEELS=1 ;; esac
 # The engine's CUDA handler is built for the machine's GPU (Hopper here); ON
 # makes a missing compiler an error instead of a silent CPU-only build.
 # Stages M, K, k and t take the CUDA handler compiled beforehand (no nvcc here).
-case "$STAGE" in M|K|k|t) export CMAKE_ARGS="-DGQJAX_CUDA=OFF" ;; esac
+case "$STAGE" in M|K|k|t|h) export CMAKE_ARGS="-DGQJAX_CUDA=OFF" ;; esac
 export CMAKE_ARGS="${CMAKE_ARGS:--DGQJAX_CUDA=ON -DCMAKE_CUDA_ARCHITECTURES=90-real}"
 if [ "$NEED_WHEELS" = 1 ] && [ -d "$R/.whl" ] && ls "$R"/.whl/*.whl >/dev/null 2>&1; then
   pip install -q --no-deps --target /tmp/gqjax_wheels "$R"/.whl/*.whl > "$OUT/wheels.log" 2>&1 \
@@ -49,7 +50,7 @@ else
 fi
 # Stage M: the handler compiled beforehand goes beside the installed extension,
 # where gqjax.engine.cuda_build.installed_library() looks.
-if [[ "$STAGE" =~ ^(M|K|k|t)$ ]] && [ -f "$R/.gl/cuda/_engine_cuda.so" ]; then
+if [[ "$STAGE" =~ ^(M|K|k|t|h)$ ]] && [ -f "$R/.gl/cuda/_engine_cuda.so" ]; then
   D="$(cd /tmp && python3 -c 'import os, gqjax._engine_ext as e; print(os.path.dirname(e.__file__))')"
   cp "$R/.gl/cuda/_engine_cuda.so" "$D/" && echo "carried CUDA handler placed in $D"
 fi
@@ -176,6 +177,10 @@ case "$STAGE" in
     run validate 90 python3 "$R/benchmarks/bench_validate.py" --batch 512 --backend mjx \
         --objects box --sets random --grasps 32 --throughput 8192 --throughput-batch 4096 \
         --repeats 1 --budget 75 --name validate_gpu_short
+    ;;
+  h)  # the hand planner alone (about 2.5 minutes), for a nearly spent device budget
+    run planner_hand 90 python3 "$R/benchmarks/bench_planner.py" --no-contacts --budget 75 \
+        --meshes lemon --name planner_hand_gpu
     ;;
   H)  # issue 20: every workload, both sources, CPU baselines, the 10^7 batch
     run engine_gpu 540 python3 "$R/benchmarks/bench_engine_gpu.py" --repeats 3 --name engine_gpu
