@@ -788,10 +788,10 @@ def _h_random_hand_fn(config):
     @jax.jit
     def run(params, surface, grid, ha, mx, d0, model, w):
         one = functools.partial(HP._hand_one, surface, grid, ha, mx, d0, w)
-        _, valid, aux = jax.vmap(one)(params.pos, params.quat, params.u)
+        _, _, aux = jax.vmap(one)(params.pos, params.quat, params.u)
         q = gqjax.ferrari_canny(aux["point"], aux["normal"], model, config=config)
         v = jnp.where(jnp.isfinite(q.value), q.value, -jnp.inf)
-        return v, valid, q.force_closure, aux["point"]
+        return v, aux["fit"], q.force_closure, aux["point"], aux["spheres"]
     return run
 
 
@@ -855,13 +855,18 @@ def _h_random_hand_search(prepared, hand, model, S, budget_s, seed, run, grid, d
     mx = hand.mjx_model
     d0 = mjx.make_data(mx)
     w = _h_hand_weights(prepared, hand, dt)
+    tol = HP.penetration_tolerance(hand, prepared.size)
 
     def draw(i):
         pos, quat, u = HP.initial_configurations(prepared, hand, S, seed + i)
         params = HP.HandParams(pos=jnp.asarray((pos - prepared.center) / prepared.size, dt),
                                quat=jnp.asarray(quat, dt), u=jnp.asarray(u, dt))
-        v, valid, fc, pts = run(params, prepared.surface, grid, ha, mx, d0, model, w)
-        return v, np.asarray(valid) & np.asarray(fc), pts
+        v, fit, fc, pts, spheres = run(params, prepared.surface, grid, ha, mx, d0, model, w)
+        ok = np.asarray(fit) & np.asarray(fc)
+        if ok.any():   # the planner's exact depth test, on the rare candidates' batches
+            ok, _ = HP.exact_validity(prepared.surface, {"fit": ok, "spheres": spheres},
+                                      ha.sphere_radius, tol)
+        return v, ok, pts
     return _h_search_loop(draw, budget_s, prepared.size, keep_points=True)
 
 
@@ -916,8 +921,6 @@ def _h_invalid_reasons(res, size):
 
 
 def _h_hand_weights(prepared, hand, dt):
-    # The planner's tolerances; these unclosed poses are judged on the SDF
-    # grid (the planner's in-loop test), which only errs towards valid.
     size = prepared.size
     return HP.HandWeights(contact=jnp.asarray(1.0, dt), penetration=jnp.asarray(1.0, dt),
                           limits=jnp.asarray(1.0, dt),

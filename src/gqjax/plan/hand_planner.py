@@ -185,10 +185,11 @@ def _hand_one(surface, grid, ha, mx, d0, w: HandWeights, pos, quat, u):
            & (jnp.max(lim, initial=0.0) <= defaults.LIMIT_TOL_REL)
            & (tend_sum <= defaults.LIMIT_TOL_REL))
     valid = fit & (jnp.max(depth, initial=0.0) <= 0.0)
-    aux = dict(point=pr.point, normal=pr.normal, face=pr.face, gap=gap,
-               depth=jnp.max(depth, initial=0.0), tips=pose.tips, qpos=pose.qpos, wrist=wrist,
-               raw_depth=jnp.max(raw, initial=0.0),
-               limit=jnp.max(lim, initial=0.0) + tend_sum, fit=fit, spheres=pose.spheres)
+    # The returned grasps' depths come from the exact distance
+    # (exact_validity); the grid's are only the ascent's.
+    aux = dict(point=pr.point, normal=pr.normal, face=pr.face, gap=gap, tips=pose.tips,
+               qpos=pose.qpos, wrist=wrist, limit=jnp.max(lim, initial=0.0) + tend_sum,
+               fit=fit, spheres=pose.spheres)
     return penalty, valid, aux
 
 

@@ -232,7 +232,7 @@ def close_one(surface, grid, ha: HandArrays, mx, d0, spec: ClosingSpec, w: HandW
       mx, d0: the hand's ``mjx.Model`` and an ``mjx.Data`` of it.
       spec: :class:`ClosingSpec`.
       w: the planner's :class:`gqjax.plan.hand_planner.HandWeights` (only its
-        tolerances matter here: they decide ``valid``).
+        contact tolerance matters here: it decides ``aux["fit"]``).
       pos: (3,) wrist position in object sizes about ``surface.center``.
       quat: (4,) wrist orientation ``[w, x, y, z]``.
       u_open: (J,) open joints, normalised to [0, 1] over their ranges.
@@ -241,11 +241,12 @@ def close_one(surface, grid, ha: HandArrays, mx, d0, spec: ClosingSpec, w: HandW
       bisect_steps: bisection steps refining each first contact.
       retreat_max_rel: longest retreat, in object sizes.
     Returns:
-      ``(valid (), aux)``: ``aux`` holds the planner's geometry (``point``,
-      ``normal``, ``gap``, ``tips``, ``qpos``, ``wrist``, ``raw_depth``,
-      ``limit``, ...) of the closed configuration plus ``pos`` (3,) and
-      ``u`` (J,) (normalised), ``closure`` (m,), ``stopped`` (m,) and
-      ``retreat`` () in metres.
+      ``aux``: the planner's geometry (``point``, ``normal``, ``gap``,
+      ``tips``, ``qpos``, ``wrist``, ``limit``, ``fit``, ``spheres``, ...) of
+      the closed configuration plus ``pos`` (3,) and ``u`` (J,) (normalised),
+      ``closure`` (m,), ``stopped`` (m,) and ``retreat`` () in metres.  Its
+      validity is :func:`gqjax.plan.hand_planner.exact_validity`'s verdict
+      on the host (the exact distance), not the grid's.
     """
     size = surface.size
     m = ha.tip_ids.shape[0]
@@ -301,9 +302,8 @@ def close_one(surface, grid, ha: HandArrays, mx, d0, spec: ClosingSpec, w: HandW
     t = jnp.where(first == 0, 0.0, jnp.where(stopped, lo, 1.0))
     u = u_at(t)
 
-    _, valid, aux = _hand_one(surface, grid, ha, mx, d0, w, pos_r, quat, u)
-    aux = dict(aux, pos=pos_r, u=u, closure=t, stopped=stopped, retreat=retreat)
-    return valid, aux
+    _, _, aux = _hand_one(surface, grid, ha, mx, d0, w, pos_r, quat, u)
+    return dict(aux, pos=pos_r, u=u, closure=t, stopped=stopped, retreat=retreat)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "coarse_steps", "bisect_steps",
@@ -313,9 +313,9 @@ def _close_batch(pos, quat, u_open, surface, grid, ha, mx, d0, spec, w, model, *
     one = functools.partial(close_one, surface, grid, ha, mx, d0, spec, w,
                             coarse_steps=coarse_steps, bisect_steps=bisect_steps,
                             retreat_max_rel=retreat_max_rel)
-    valid, aux = jax.vmap(one)(pos, quat, u_open)
+    aux = jax.vmap(one)(pos, quat, u_open)
     q = ferrari_canny(aux["point"], aux["normal"], model, config=config)
-    return valid, q, aux
+    return q, aux
 
 
 # ---------------------------------------------------------------------------
@@ -397,7 +397,7 @@ def sample_closed_hands(mesh, hand: Hand, model: GraspModel, *, num_samples: int
                     limits=jnp.asarray(1.0, dt),
                     contact_tol=jnp.asarray(contact_tol * size, dt),
                     penetration_tol=jnp.asarray(pen_tol, dt))
-    _, q, aux = _close_batch(
+    q, aux = _close_batch(
         _to_device((pos0 - prepared.center) / size, dt), _to_device(quat0, dt), _to_device(u0, dt),
         prepared.surface, grid, ha, hand.mjx_model, mjx.make_data(hand.mjx_model), spec, w, model,
         config=config, coarse_steps=int(coarse_steps), bisect_steps=int(bisect_steps),
